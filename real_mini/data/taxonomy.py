@@ -237,7 +237,8 @@ class Split:
     def model_palette(self) -> np.ndarray:
         """(1 + C + n, 3) uint8 colours in model-id order; unknown is pink."""
         pal = self.taxonomy.palette_array()
-        rows = [UNKNOWN_RGB] + [tuple(pal[self.taxonomy.train_id(n)]) for n in self.old + self.novel]
+        ids = [self.taxonomy.train_id(n) for n in self.old + self.novel]
+        rows = [UNKNOWN_RGB] + [tuple(pal[i]) for i in ids]
         return np.asarray(rows, dtype=np.uint8)
 
     def to_dict(self) -> dict:

@@ -1,0 +1,190 @@
+"""``real-mini``: the command line. Each command calls one library function.
+
+Errors caused by input print one line naming the file or field and exit with
+status 2; ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from real_mini.errors import ConfigError, RealMiniError
+
+
+def _generate(a: argparse.Namespace) -> None:
+    from real_mini.data.generate import generate_world
+
+    root = generate_world(a.world, a.out, {"train": a.train, "val": a.val, "test": a.test},
+                          seed=a.seed, force=a.force)
+    print(f"world {a.world} ready in {root}")
+
+
+def _stats(a: argparse.Namespace) -> None:
+    from real_mini.data.dataset import open_dataset
+    from real_mini.data.realism import load_real_scans, realism_table, scan_stats
+
+    data = open_dataset(a.data, a.split)
+    n = min(a.scans, len(data))
+    synthetic = [scan_stats(data[i], data.taxonomy) for i in range(n)]
+    real = [scan_stats(s, data.taxonomy) for s in load_real_scans(Path(a.real) if a.real else None)]
+    if not real:
+        print("(no real scans found: pass --real DIR with a SemanticKITTI root)", file=sys.stderr)
+    table = realism_table(synthetic, real)
+    print(table)
+    if a.out:
+        from real_mini.data.formats import write_bytes_atomic
+
+        write_bytes_atomic(a.out, table.encode())
+
+
+def _render(a: argparse.Namespace) -> None:
+    from real_mini.data.formats import read_nuscenes_points, read_semantickitti
+    from real_mini.data.scan import Scan
+    from real_mini.data.taxonomy import NUSCENES, SEMANTIC_KITTI
+    from real_mini.rendering import Camera, render_scan, save_png
+
+    out = Path(a.out)
+    if out.exists() and not a.force:
+        raise ConfigError(f"{out} exists; pass --force to overwrite it")
+    src = Path(a.scan)
+    if src.name.endswith(".pcd.bin"):
+        points, ring = read_nuscenes_points(src)
+        scan, taxonomy = Scan(points, ring=ring, name=src.name), NUSCENES
+        color = "height" if a.color == "label" else a.color
+    else:
+        scan, taxonomy = read_semantickitti(src), SEMANTIC_KITTI
+        color = a.color if (scan.semantic is not None or a.color != "label") else "height"
+    if a.camera == "birdseye":
+        cam = Camera.birdseye(scan.xyz, aspect=a.width / a.height)
+    elif a.camera == "orbit":
+        cam = Camera.orbit(a.azimuth, a.elevation, a.distance)
+    else:
+        cam = Camera.chase()
+    img = render_scan(scan, taxonomy, color, cam, a.width, a.height, a.point_size)
+    save_png(img, out)
+    from real_mini.rendering import backend
+
+    print(f"rendered {len(scan)} points ({color}, {a.camera}, {backend()}) to {out}")
+
+
+def _train(a: argparse.Namespace) -> None:
+    from real_mini.training.trainer import TrainConfig, train
+
+    base = json.loads(Path(a.config).read_text()) if a.config else {}
+    flags = {k: v for k, v in vars(a).items() if k in TrainConfig.__dataclass_fields__
+             and v is not None}
+    if not a.resume:
+        flags.pop("resume", None)
+    cfg = TrainConfig.from_dict({**base, **flags})
+    path = train(cfg)
+    print(f"{cfg.stage} model written to {path}")
+
+
+def _evaluate(a: argparse.Namespace) -> None:
+    from real_mini.evaluation.report import evaluate_oseg
+
+    result = evaluate_oseg(
+        data=a.data, world=a.world, out=a.out, closed=a.closed, open_=a.open, upper=a.upper,
+        max_scans=a.max_scans, device=a.device, force=a.force,
+    )
+    print(result["markdown"])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="real-mini", description=__doc__.splitlines()[0])
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    g = sub.add_parser("generate", help="generate a synthetic world in a real data format")
+    g.add_argument("--world", choices=("kitti", "nuscenes"), default="kitti")
+    g.add_argument("--out", required=True)
+    g.add_argument("--scans", type=int, default=None, help="train scans (val/test: --val/--test)")
+    g.add_argument("--train", type=int, default=40)
+    g.add_argument("--val", type=int, default=8)
+    g.add_argument("--test", type=int, default=12)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--force", action="store_true", help="overwrite a world of other settings")
+    g.set_defaults(func=_generate)
+
+    s = sub.add_parser("stats", help="realism report: synthetic scans vs real SemanticKITTI")
+    s.add_argument("--data", required=True)
+    s.add_argument("--split", default="train")
+    s.add_argument("--scans", type=int, default=10)
+    s.add_argument("--real", default=None, help="SemanticKITTI root (default: shared/real_scans)")
+    s.add_argument("--out", default=None, help="also write the Markdown table here")
+    s.set_defaults(func=_stats)
+
+    r = sub.add_parser("render", help="render a .bin / .pcd.bin scan to PNG, headless")
+    r.add_argument("scan")
+    r.add_argument("--out", required=True)
+    r.add_argument("--camera", choices=("chase", "birdseye", "orbit"), default="chase")
+    r.add_argument("--azimuth", type=float, default=200.0)
+    r.add_argument("--elevation", type=float, default=35.0)
+    r.add_argument("--distance", type=float, default=40.0)
+    r.add_argument("--color", choices=("label", "remission", "height", "range"), default="label")
+    r.add_argument("--width", type=int, default=1280)
+    r.add_argument("--height", type=int, default=720)
+    r.add_argument("--point-size", type=float, default=2.0)
+    r.add_argument("--force", action="store_true")
+    r.set_defaults(func=_render)
+
+    t = sub.add_parser("train", help="train one stage: closed | open | upper")
+    t.add_argument("--stage", required=True, choices=("closed", "open", "upper"))
+    t.add_argument("--data", required=True, help="world or data set root")
+    t.add_argument("--out", required=True, help="run folder for checkpoints")
+    t.add_argument("--world", choices=("kitti", "nuscenes"), help="class split (default kitti)")
+    t.add_argument("--init", help="checkpoint to start from (M_c for --stage open)")
+    t.add_argument("--config", help="JSON file of TrainConfig fields; flags override it")
+    t.add_argument("--epochs", type=int)
+    t.add_argument("--lr", type=float)
+    t.add_argument("--batch-size", dest="batch_size", type=int)
+    t.add_argument("--max-scans", dest="max_scans", type=int)
+    t.add_argument("--r", dest="num_redundant", type=int, help="redundancy classifiers")
+    t.add_argument("--lambda-cal", dest="lambda_cal", type=float)
+    t.add_argument("--lambda-syn", dest="lambda_syn", type=float)
+    t.add_argument("--p-syn", dest="p_syn", type=float)
+    t.add_argument("--synthesis", choices=("plain", "ground", "none"))
+    t.add_argument("--seed", type=int)
+    t.add_argument("--device")
+    t.add_argument("--threads", type=int)
+    t.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
+    t.set_defaults(func=_train)
+
+    e = sub.add_parser("evaluate", help="Tab. 1 metrics of checkpoints: JSON + Markdown")
+    e.add_argument("--data", required=True)
+    e.add_argument("--world", choices=("kitti", "nuscenes"), default="kitti")
+    e.add_argument("--closed", required=True, help="M_c checkpoint (closed, MSP, ...)")
+    e.add_argument("--open", help="M_o checkpoint (REAL)")
+    e.add_argument("--upper", help="upper-bound checkpoint")
+    e.add_argument("--out", required=True, help="folder for metrics.json and table1.md")
+    e.add_argument("--max-scans", dest="max_scans", type=int)
+    e.add_argument("--device", default="cpu")
+    e.add_argument("--force", action="store_true")
+    e.set_defaults(func=_evaluate)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "scans", None) is not None and args.command == "generate":
+        args.train = args.scans
+    try:
+        args.func(args)
+    except RealMiniError as e:
+        if args.debug:
+            raise
+        print(f"real-mini: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("real-mini: interrupted (checkpoints so far are intact; use --resume)",
+              file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,166 @@
+"""Data sets on disk (synthetic worlds or real data) and the open-world label views.
+
+A data set root is either one of our worlds (it carries ``realmini_index.json``
+naming its format and splits) or a real SemanticKITTI / nuScenes folder. Both
+are read through the same readers of :mod:`real_mini.data.formats`.
+
+Which labels a stage may see (paper Sec. 5.1) is decided in one place,
+:func:`stage_lut`:
+
+* ``closed`` / ``open`` (training M_c, M_o): old classes only, novel void;
+* ``incremental`` step k: only the k-th novel class is labelled, all else void;
+* ``upper``: every class (the upper bound of Tab. 1 / Tab. 3);
+* ``eval`` after k incremental steps: old and the first k novel classes keep
+  their ids, the remaining novel classes become *unknown* (model id 0).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from real_mini.data import formats
+from real_mini.data.scan import Scan
+from real_mini.data.taxonomy import IGNORE, Split, Taxonomy, get_taxonomy
+from real_mini.errors import ConfigError, FormatError
+
+#: SemanticKITTI's official sequences (the test sequences 11-21 carry no labels,
+#: so like the paper we report on the validation sequence).
+KITTI_SPLITS = {
+    "train": ["00", "01", "02", "03", "04", "05", "06", "07", "09", "10"],
+    "val": ["08"],
+    "test": ["08"],
+}
+STAGES = ("closed", "open", "incremental", "upper", "eval")
+
+
+def stage_lut(split: Split, stage: str, step: int = 0) -> np.ndarray:
+    """Training id -> model id for a stage (see the module docstring)."""
+    if stage in ("closed", "open"):
+        return split.to_model_lut(known_novel=0, novel_as="ignore")
+    if stage == "upper":
+        return split.to_model_lut(known_novel=len(split.novel), novel_as="ignore")
+    if stage == "incremental":
+        if not 1 <= step <= len(split.novel):
+            raise ConfigError(f"incremental step must be in 1..{len(split.novel)}, got {step}")
+        full = split.to_model_lut(known_novel=step, novel_as="ignore")
+        new_id = split.num_old + step
+        return np.where(full == new_id, new_id, IGNORE)
+    if stage == "eval":
+        return split.to_model_lut(known_novel=step, novel_as="unknown")
+    raise ConfigError(f"unknown stage {stage!r}; use one of {', '.join(STAGES)}")
+
+
+def model_labels(scan: Scan, split: Split, stage: str, step: int = 0) -> np.ndarray:
+    """(N,) int64 model-space labels of ``scan`` for ``stage``; unlabelled -> IGNORE."""
+    if scan.semantic is None:
+        return np.full(len(scan), IGNORE, dtype=np.int64)
+    train = split.taxonomy.lut()[scan.semantic]
+    train = np.where(train < 0, 0, train)
+    return stage_lut(split, stage, step)[train]
+
+
+@dataclass
+class LidarDataset:
+    """The scans of one split of a data set root, read on demand (optionally cached)."""
+
+    root: Path
+    format: str
+    entries: list[tuple[str, dict]]
+    taxonomy: Taxonomy
+    cache: bool = True
+
+    def __post_init__(self) -> None:
+        self._cache: dict[int, Scan] = {}
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def __getitem__(self, i: int) -> Scan:
+        if i in self._cache:
+            return self._cache[i]
+        name, entry = self.entries[i]
+        if self.format == "semantickitti":
+            scan = formats.read_semantickitti(self.root / entry["lidar"])
+            scan.name = name
+        else:
+            scan = formats.read_nuscenes(self.root, entry, name=name)
+        if self.cache:
+            self._cache[i] = scan
+        return scan
+
+    def names(self) -> list[str]:
+        return [n for n, _ in self.entries]
+
+
+def read_index(root: Path) -> dict | None:
+    path = root / formats.INDEX_NAME
+    if not path.is_file():
+        return None
+    try:
+        index = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise FormatError(f"{path}: not valid JSON ({e}); regenerate the world") from e
+    for key in ("format", "splits", "scans"):
+        if key not in index:
+            raise FormatError(f"{path}: missing field {key!r}; regenerate the world")
+    return index
+
+
+def _kitti_index(root: Path) -> dict:
+    scans, splits = {}, {}
+    for name, seqs in KITTI_SPLITS.items():
+        present = [s for s in seqs if (root / "sequences" / s / "velodyne").is_dir()]
+        names = []
+        for p in formats.list_semantickitti(root, present):
+            key = f"{p.parent.parent.name}/{p.stem}"
+            scans[key] = {"lidar": str(p.relative_to(root))}
+            names.append(key)
+        splits[name] = names
+    return {"format": "semantickitti", "splits": splits, "scans": scans}
+
+
+def detect_format(root: Path) -> str:
+    if (root / "sequences").is_dir():
+        return "semantickitti"
+    if any(root.glob("v1.0-*/lidarseg.json")):
+        return "nuscenes"
+    raise FormatError(
+        f"{root}: neither a SemanticKITTI root (no 'sequences/') nor a nuScenes root "
+        f"(no 'v1.0-*/lidarseg.json'); generate a world with `real-mini generate` or pass --format"
+    )
+
+
+def open_dataset(
+    root: str | Path, split_name: str, format: str | None = None, cache: bool = True
+) -> LidarDataset:
+    """Open one split (``train``, ``val``, ``test``) of a world or a real data set."""
+    root = Path(root)
+    if not root.is_dir():
+        raise FormatError(f"{root}: data folder not found; generate it with `real-mini generate`")
+    index = read_index(root)
+    if index is None:
+        fmt = format or detect_format(root)
+        if fmt == "semantickitti":
+            index = _kitti_index(root)
+        else:
+            versions = sorted(p.parent.name for p in root.glob("v1.0-*/lidarseg.json"))
+            if not versions:
+                raise FormatError(f"{root}: no nuScenes devkit tables (v1.0-*/lidarseg.json)")
+            index = formats.read_nuscenes_devkit_index(root, versions[-1])
+    fmt = index["format"]
+    if format is not None and format != fmt:
+        raise FormatError(f"{root}: data are in {fmt} format, not {format}")
+    if split_name not in index["splits"]:
+        raise ConfigError(
+            f"{root}: no split {split_name!r}; it has {', '.join(sorted(index['splits']))}"
+        )
+    names = index["splits"][split_name]
+    if not names:
+        raise FormatError(f"{root}: split {split_name!r} holds zero scans")
+    entries = [(n, index["scans"][n]) for n in names]
+    taxonomy = get_taxonomy(fmt)
+    return LidarDataset(root, fmt, entries, taxonomy, cache=cache)

@@ -1,0 +1,76 @@
+"""Write a synthetic world to disk in its real data set's format (DESIGN.md Sec. 4).
+
+The KITTI-like world is written in the SemanticKITTI layout (one sequence per
+split: train ``00``, val ``01``, test ``02``), the nuScenes-like world in the
+lidarseg + panoptic layout; both carry ``realmini_index.json`` naming the
+format, the splits and the generator settings, so a second call with the same
+settings reuses the world instead of regenerating it. Scan ``i`` of split
+``k`` is drawn from ``SeedSequence([seed, k, i])``: the same seed gives
+byte-identical files, and growing a split keeps the scans it already had.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from real_mini.data import formats
+from real_mini.data.dataset import read_index
+from real_mini.data.world import WORLDS, generate_scan, world_config
+from real_mini.errors import ConfigError
+
+SPLIT_NAMES = ("train", "val", "test")
+KITTI_SEQUENCES = {"train": "00", "val": "01", "test": "02"}
+DEFAULT_SIZES = {"train": 40, "val": 8, "test": 12}
+
+
+def scan_seed(seed: int, split_index: int, i: int) -> int:
+    return int(np.random.SeedSequence([seed, split_index, i]).generate_state(1)[0])
+
+
+def generate_world(
+    world: str, out: str | Path, sizes: dict[str, int] | None = None, seed: int = 0,
+    force: bool = False, progress: bool = True,
+) -> Path:
+    """Generate (or reuse) a world; returns its root folder."""
+    if world not in WORLDS:
+        raise ConfigError(f"unknown world {world!r}; use one of {', '.join(WORLDS)}")
+    sizes = dict(DEFAULT_SIZES if sizes is None else sizes)
+    bad = {k: v for k, v in sizes.items()
+           if k not in SPLIT_NAMES or not isinstance(v, int) or v < 0}
+    if bad or sum(sizes.values()) == 0:
+        raise ConfigError(f"split sizes {sizes} invalid: use train/val/test counts >= 0, not all 0")
+    root = Path(out)
+    settings = {"world": world, "seed": seed, "sizes": sizes, "generator": 1}
+    old = read_index(root) if root.is_dir() else None
+    if old is not None:
+        if old.get("settings") == settings:
+            return root
+        if not force:
+            raise ConfigError(
+                f"{root} holds a world made with other settings ({old.get('settings')}); "
+                "pass --force to overwrite it or choose another --out"
+            )
+    elif root.is_dir() and any(root.iterdir()) and not force:
+        raise ConfigError(f"{root} exists and is not a real-mini world; choose an empty --out")
+    config = world_config(world)
+    fmt = "semantickitti" if world == "kitti" else "nuscenes"
+    index: dict = {"format": fmt, "world": world, "settings": settings, "splits": {}, "scans": {}}
+    jobs = [(k, name, i) for k, name in enumerate(SPLIT_NAMES) for i in range(sizes.get(name, 0))]
+    for k, name, i in tqdm(jobs, desc=f"generate {world}", disable=not progress):
+        scan = generate_scan(config, scan_seed(seed, k, i))
+        if fmt == "semantickitti":
+            seq = KITTI_SEQUENCES[name]
+            path = formats.write_semantickitti(root, seq, i, scan)
+            key = f"{seq}/{i:06d}"
+            entry = {"lidar": str(path.relative_to(root))}
+        else:
+            key = f"{world}-{name}-{i:06d}"
+            entry = formats.write_nuscenes(root, key, scan)
+        index["scans"][key] = entry
+        index["splits"].setdefault(name, []).append(key)
+    # the index is written last: a world without it is incomplete and never trusted
+    formats.write_json_atomic(root / formats.INDEX_NAME, index)
+    return root

@@ -1,0 +1,179 @@
+"""Inference (Eq. 9-10), unknown scores of every method of Tab. 1, and the OSeg protocol.
+
+Unknown scores (higher = more likely unknown), all computed per point:
+
+* ``msp``: 1 - max softmax of the closed-set logits (Hendrycks & Gimpel);
+* ``maxlogit``: - max closed-set logit (Hendrycks et al.);
+* ``mcdropout``: mean over classes of the variance of the softmax over 5
+  dropout samples (as the reference code);
+* ``real``: softmax probability of the unknown channel over
+  ``[unknown, old logits]`` (Eq. 2), as the authors evaluate;
+* ``upper``: summed softmax probability of the novel classes of a model trained
+  with all labels;
+* ``closed``: no score at all (reported as 0, like the paper's first row).
+
+Protocol: AUROC / AUPR over all labelled points of the evaluation scans with
+novel = positive; mIoU_old from the closed-set prediction (Eq. 9) on old-class
+points. ``miou_novel`` is the IoU of the unknown class and ``miou`` the mIoU
+over old + unknown under the open-set prediction of Eq. 10, with λ_th picked
+on the validation split (best F1), never on test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+from tqdm.auto import tqdm
+
+from real_mini.data.dataset import LidarDataset, model_labels
+from real_mini.data.scan import Scan
+from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
+from real_mini.evaluation.metrics import (
+    confusion_matrix,
+    iou_per_class,
+    miou,
+    open_set_metrics,
+    pick_threshold,
+)
+from real_mini.model.network import RealNet
+
+METHODS = ("closed", "msp", "maxlogit", "mcdropout", "real", "upper")
+MC_SAMPLES = 5
+
+
+@torch.no_grad()
+def forward_scan(model: RealNet, scan: Scan, device: str = "cpu"):
+    points = torch.from_numpy(np.ascontiguousarray(scan.points, dtype=np.float32)).to(device)
+    batch = torch.zeros(len(points), dtype=torch.long, device=device)
+    return model(points, batch, 1), points, batch
+
+
+@torch.no_grad()
+def predict_scan(
+    model: RealNet, scan: Scan, method: str, num_old: int, device: str = "cpu"
+) -> dict:
+    """Closed-set prediction (model ids, Eq. 9 / 14) and the method's unknown score.
+
+    ``num_old`` (C) is needed by the upper bound, whose columns after C are novel.
+    """
+    model.eval()
+    out, points, batch = forward_scan(model, scan, device)
+    closed = model.logits_closed(out)
+    pred = closed.argmax(1) + 1
+    if method in ("closed", "msp"):
+        score = 1.0 - F.softmax(closed, 1).max(1).values
+    elif method == "maxlogit":
+        score = -closed.max(1).values
+    elif method == "mcdropout":
+        for m in model.modules():
+            if isinstance(m, (torch.nn.Dropout, torch.nn.Dropout2d)):
+                m.train()
+        probs = torch.stack([F.softmax(model.logits_closed(model(points, batch, 1)), 1)
+                             for _ in range(MC_SAMPLES)])
+        model.eval()
+        score = probs.var(0, unbiased=False).mean(1)
+    elif method == "real":
+        score = F.softmax(model.logits_open(out), 1)[:, UNKNOWN]
+    elif method == "upper":
+        score = F.softmax(closed, 1)[:, num_old:].sum(1)
+    else:
+        raise ValueError(f"method {method!r} unknown; use one of {METHODS}")
+    return {"pred": pred.cpu().numpy(), "score": score.float().cpu().numpy()}
+
+
+def predict_open(pred_closed: np.ndarray, score: np.ndarray, threshold: float) -> np.ndarray:
+    """Eq. 10: the closed-set class unless the unknown score reaches λ_th, then 0."""
+    return np.where(score >= threshold, UNKNOWN, pred_closed)
+
+
+@dataclass
+class Collected:
+    target: np.ndarray  # model ids in the eval view: novel -> UNKNOWN, void -> IGNORE
+    pred: np.ndarray  # closed-set prediction
+    score: np.ndarray  # unknown score
+
+
+def collect(
+    model: RealNet, data: LidarDataset, split: Split, method: str, device: str = "cpu",
+    max_scans: int | None = None, desc: str = "",
+) -> Collected:
+    n = len(data) if max_scans is None else min(max_scans, len(data))
+    targets, preds, scores = [], [], []
+    for i in tqdm(range(n), desc=desc or f"eval {method}", leave=False):
+        scan = data[i]
+        t = model_labels(scan, split, "eval", step=0)
+        r = predict_scan(model, scan, method, split.num_old, device)
+        keep = t != IGNORE
+        targets.append(t[keep])
+        preds.append(r["pred"][keep])
+        scores.append(r["score"][keep])
+    return Collected(np.concatenate(targets), np.concatenate(preds), np.concatenate(scores))
+
+
+def oseg_metrics(c: Collected, split: Split, method: str, threshold: float | None) -> dict:
+    """Every number of a Tab. 1 row (in %, like the paper), plus the threshold used."""
+    is_unknown = c.target == UNKNOWN
+    k = 1 + split.num_old
+    old_ids = list(range(1, k))
+    # closed-set mIoU_old on the old-class points (Eq. 9)
+    pred = np.minimum(c.pred, k - 1) if method != "upper" else c.pred
+    conf_closed = confusion_matrix(np.where(is_unknown, IGNORE, c.target), pred, k)
+    row = {"miou_old": 100 * miou(conf_closed, old_ids)}
+    if method == "closed":
+        row.update(aupr=0.0, aupr_ap=0.0, auroc=0.0, fpr95=100.0, miou_novel=0.0,
+                   miou=100 * miou(confusion_matrix(c.target, pred, k), list(range(k))),
+                   threshold=None)
+        return row
+    m = open_set_metrics(is_unknown, c.score)
+    row.update({key: 100 * v for key, v in m.items()})
+    if method == "upper":
+        # the upper bound predicts the novel classes directly: map them to "unknown"
+        pred_open = np.where(c.pred >= k, UNKNOWN, c.pred)
+    else:
+        pred_open = predict_open(pred, c.score, threshold if threshold is not None else 0.5)
+    conf_open = confusion_matrix(c.target, pred_open, k)
+    iou = iou_per_class(conf_open)
+    row.update(miou_novel=100 * float(np.nan_to_num(iou[UNKNOWN])),
+               miou=100 * miou(conf_open, list(range(k))), threshold=threshold)
+    return row
+
+
+def evaluate_method(
+    model: RealNet, val: LidarDataset | None, test: LidarDataset, split: Split, method: str,
+    device: str = "cpu", max_scans: int | None = None,
+) -> dict:
+    """One Tab. 1 row on ``test``, λ_th picked on ``val`` (best F1)."""
+    threshold = None
+    if val is not None and method not in ("closed", "upper"):
+        cv = collect(model, val, split, method, device, max_scans, desc=f"val {method}")
+        if (cv.target == UNKNOWN).any():
+            threshold = pick_threshold(cv.target == UNKNOWN, cv.score, "f1")
+    ct = collect(model, test, split, method, device, max_scans, desc=f"test {method}")
+    return oseg_metrics(ct, split, method, threshold)
+
+
+def table1_markdown(results: dict[str, dict[str, dict]]) -> str:
+    """Tab. 1 layout: per world AUPR / AUROC / mIoU_old for each method."""
+    worlds = list(results)
+    head = "| Method | " + " | ".join(f"{w} AUPR | {w} AUPR (AP) | {w} AUROC | {w} FPR95 | "
+                                      f"{w} mIoU_old" for w in worlds) + " |"
+    sep = "|---|" + "---|" * (5 * len(worlds))
+    names = {"closed": "Closed-set", "upper": "Upper bound", "msp": "MSP",
+             "maxlogit": "MaxLogit", "mcdropout": "MC-Dropout", "real": "REAL"}
+    lines = [head, sep]
+    for method in ("closed", "upper", "msp", "maxlogit", "mcdropout", "real"):
+        if not any(method in results[w] for w in worlds):
+            continue
+        cells = []
+        for w in worlds:
+            r = results[w].get(method)
+            if r is None:
+                cells += ["–"] * 5
+            else:
+                cells += [f"{r['aupr']:.1f}", f"{r['aupr_ap']:.1f}", f"{r['auroc']:.1f}",
+                          f"{r['fpr95']:.1f}", f"{r['miou_old']:.1f}"]
+        lines.append(f"| {names[method]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

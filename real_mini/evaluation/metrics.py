@@ -1,0 +1,96 @@
+"""Metrics of the open-world protocol (paper Sec. 5.1).
+
+* one confusion matrix gives mIoU_old, mIoU_novel and mIoU;
+* open-set detection is a binary problem (unknown = positive) over every
+  labelled point: AUROC, AUPR as the trapezoid area under the PR curve (the
+  authors' evaluation), AUPR as average precision (scikit-learn's definition,
+  no interpolation), and the FPR at 95 % TPR.
+
+Ties in the scores are handled by thresholding at distinct score values, so
+the curves equal scikit-learn's ``roc_curve`` / ``precision_recall_curve``
+(the tests check this).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def confusion_matrix(target: np.ndarray, pred: np.ndarray, num_classes: int) -> np.ndarray:
+    """(K, K) counts, rows = ground truth, columns = prediction; negative targets skipped."""
+    valid = (target >= 0) & (target < num_classes)
+    idx = target[valid].astype(np.int64) * num_classes + pred[valid].astype(np.int64)
+    return np.bincount(idx, minlength=num_classes**2).reshape(num_classes, num_classes)
+
+
+def iou_per_class(conf: np.ndarray) -> np.ndarray:
+    """IoU = TP / (TP + FP + FN) per class; NaN for classes absent from GT and prediction."""
+    tp = np.diag(conf).astype(np.float64)
+    denom = conf.sum(0) + conf.sum(1) - tp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(denom > 0, tp / denom, np.nan)
+
+
+def miou(conf: np.ndarray, classes: list[int]) -> float:
+    """Mean IoU over ``classes`` (model ids), ignoring classes absent from GT and prediction."""
+    if not classes:
+        return float("nan")
+    iou = iou_per_class(conf)[classes]
+    return float(np.nanmean(iou)) if np.isfinite(iou).any() else float("nan")
+
+
+def binary_curve(is_pos: np.ndarray, score: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Cumulative (tp, fp, thresholds) at every distinct score, highest first."""
+    order = np.argsort(-score, kind="mergesort")
+    s, y = score[order], is_pos[order].astype(np.int64)
+    last = np.r_[np.flatnonzero(np.diff(s)), y.size - 1]  # last index of each distinct score
+    tp = np.cumsum(y)[last]
+    fp = (last + 1) - tp
+    return tp, fp, s[last]
+
+
+def open_set_metrics(is_unknown: np.ndarray, score: np.ndarray) -> dict[str, float]:
+    """AUROC, AUPR (trapezoid and AP) and FPR@95%TPR, all in [0, 1]."""
+    is_unknown = np.asarray(is_unknown, bool)
+    score = np.asarray(score, np.float64)
+    n_pos, n_neg = int(is_unknown.sum()), int((~is_unknown).sum())
+    if n_pos == 0 or n_neg == 0:
+        nan = float("nan")
+        return {"auroc": nan, "aupr": nan, "aupr_ap": nan, "fpr95": nan}
+    tp, fp, _ = binary_curve(is_unknown, score)
+    tpr = np.r_[0.0, tp / n_pos]
+    fpr = np.r_[0.0, fp / n_neg]
+    auroc = float(np.trapezoid(tpr, fpr))
+    precision = tp / (tp + fp)
+    recall = tp / n_pos
+    # PR curve starting at (recall 0, precision 1), like sklearn's precision_recall_curve
+    aupr = float(np.trapezoid(np.r_[1.0, precision], np.r_[0.0, recall]))
+    aupr_ap = float(np.sum(np.diff(np.r_[0.0, recall]) * precision))
+    fpr95 = float(fpr[1:][np.searchsorted(tp / n_pos, 0.95, side="left")])
+    return {"auroc": auroc, "aupr": aupr, "aupr_ap": aupr_ap, "fpr95": fpr95}
+
+
+def pick_threshold(
+    is_unknown: np.ndarray, score: np.ndarray, rule: str = "f1", tpr: float = 0.95
+) -> float:
+    """λ_th of Eq. 10 chosen on validation data: best F1, or the score at a target TPR."""
+    tp, fp, thr = binary_curve(np.asarray(is_unknown, bool), np.asarray(score, np.float64))
+    n_pos = max(int(np.sum(is_unknown)), 1)
+    if rule == "f1":
+        f1 = 2 * tp / (tp + fp + n_pos)
+        return float(thr[int(np.argmax(f1))])
+    if rule == "tpr":
+        return float(thr[min(np.searchsorted(tp / n_pos, tpr, side="left"), thr.size - 1)])
+    raise ValueError(f"threshold rule {rule!r} unknown; use 'f1' or 'tpr'")
+
+
+def unknown_prf(is_unknown: np.ndarray, flagged: np.ndarray) -> dict[str, float]:
+    """Precision, recall and IoU of the unknown at one threshold (for the explorer)."""
+    tp = float(np.sum(is_unknown & flagged))
+    fp = float(np.sum(~is_unknown & flagged))
+    fn = float(np.sum(is_unknown & ~flagged))
+    return {
+        "precision": tp / (tp + fp) if tp + fp else 0.0,
+        "recall": tp / (tp + fn) if tp + fn else 0.0,
+        "iou": tp / (tp + fp + fn) if tp + fp + fn else 0.0,
+    }

@@ -1,0 +1,47 @@
+"""``real-mini evaluate``: the Tab. 1 rows of a set of checkpoints, as JSON and Markdown."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from real_mini.data.dataset import open_dataset
+from real_mini.data.formats import write_bytes_atomic, write_json_atomic
+from real_mini.data.taxonomy import get_split
+from real_mini.errors import ConfigError
+from real_mini.evaluation.evaluate import evaluate_method, table1_markdown
+from real_mini.model.network import load_checkpoint
+
+CLOSED_METHODS = ("closed", "msp", "maxlogit", "mcdropout")
+
+
+def evaluate_oseg(
+    data: str, world: str, out: str, closed: str, open_: str | None = None,
+    upper: str | None = None, max_scans: int | None = None, device: str = "cpu",
+    force: bool = False,
+) -> dict:
+    """Evaluate M_c baselines, REAL (M_o) and the upper bound on the test split.
+
+    Thresholds λ_th come from the val split. Writes ``metrics.json`` and
+    ``table1.md`` into ``out``; refuses to overwrite them without ``force``.
+    """
+    out_dir = Path(out)
+    targets = [out_dir / "metrics.json", out_dir / "table1.md"]
+    if any(t.exists() for t in targets) and not force:
+        raise ConfigError(f"{out_dir} already holds results; pass --force or choose another --out")
+    split = get_split(world)
+    val, test = open_dataset(data, "val"), open_dataset(data, "test")
+    rows: dict[str, dict] = {}
+    model, _ = load_checkpoint(closed, split=split, stage="closed")
+    for method in CLOSED_METHODS:
+        rows[method] = evaluate_method(model, val, test, split, method, device, max_scans)
+    if open_:
+        model, _ = load_checkpoint(open_, split=split, stage="open")
+        rows["real"] = evaluate_method(model, val, test, split, "real", device, max_scans)
+    if upper:
+        model, _ = load_checkpoint(upper, split=split, stage="upper")
+        rows["upper"] = evaluate_method(model, val, test, split, "upper", device, max_scans)
+    results = {world: rows}
+    markdown = table1_markdown(results)
+    write_json_atomic(targets[0], results)
+    write_bytes_atomic(targets[1], markdown.encode())
+    return {"results": results, "markdown": markdown}

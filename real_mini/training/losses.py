@@ -1,0 +1,71 @@
+"""Losses of REAL (paper Sec. 4.2-4.3), on logits in model-id order (Eq. 2 / Eq. 3).
+
+``logits`` is (N, 1 + C [+ n]): column 0 is the unknown class. ``target``
+holds model ids; :data:`IGNORE` points contribute nothing.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch.nn import functional as F
+
+from real_mini.data.taxonomy import IGNORE, UNKNOWN
+
+
+def synthesis_loss(logits: torch.Tensor, syn_mask: torch.Tensor) -> torch.Tensor:
+    """Eq. 4: L_syn = CE(M(P_syn), 0): synthesized points toward the unknown class."""
+    if not syn_mask.any():
+        return logits.sum() * 0.0
+    target = torch.full((int(syn_mask.sum()),), UNKNOWN, dtype=torch.long, device=logits.device)
+    return F.cross_entropy(logits[syn_mask], target)
+
+
+def calibration_loss(
+    logits: torch.Tensor, target: torch.Tensor, lambda_cal: float = 0.1
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Eq. 5-7: L_cal = CE(M(P_nm), Y_nm) + λ_cal · CE(M(P_nm) \\ Y_nm, 0).
+
+    The second term removes the ground-truth logit (set to -inf, as the
+    reference code's -1e9) and asks the unknown to win among the rest, so the
+    unknown ends up second (Sec. 4.2). Only points with a known label (not
+    void, not synthesized/unknown) take part. Returns (L_cal, L_ori, L_uk).
+    """
+    known = (target != IGNORE) & (target != UNKNOWN)
+    if not known.any():
+        zero = logits.sum() * 0.0
+        return zero, zero, zero
+    lg, tg = logits[known], target[known]
+    l_ori = F.cross_entropy(lg, tg)
+    removed = lg.scatter(1, tg[:, None], float("-inf"))
+    l_uk = F.cross_entropy(removed, torch.full_like(tg, UNKNOWN))
+    return l_ori + lambda_cal * l_uk, l_ori, l_uk
+
+
+def oseg_loss(
+    logits: torch.Tensor,
+    target: torch.Tensor,
+    syn_mask: torch.Tensor,
+    lambda_cal: float = 0.1,
+    lambda_syn: float = 1.0,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Eq. 8 (and Eq. 13 for IL with pseudo labels): L = L_cal + λ_syn · L_syn.
+
+    Synthesized points are left out of L_cal (their target is already
+    UNKNOWN, which :func:`calibration_loss` skips).
+    """
+    l_cal, l_ori, l_uk = calibration_loss(logits, target, lambda_cal)
+    l_syn = synthesis_loss(logits, syn_mask)
+    total = l_cal + lambda_syn * l_syn
+    parts = {"loss": total.item(), "l_ori": l_ori.item(), "l_uk": l_uk.item(),
+             "l_syn": l_syn.item()}
+    return total, parts
+
+
+def closed_loss(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    """Cross-entropy of a closed-set model; ``logits`` are (N, C) for model ids 1..C."""
+    t = torch.where(target == IGNORE, target, target - 1)
+    valid = t >= 0
+    if not valid.any():
+        return logits.sum() * 0.0, {"loss": 0.0}
+    loss = F.cross_entropy(logits[valid], t[valid])
+    return loss, {"loss": loss.item()}

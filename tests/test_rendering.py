@@ -1,0 +1,243 @@
+"""Cameras, colours, both renderers, figures and atomic PNG writing."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from real_mini.data.scan import Scan
+from real_mini.data.taxonomy import KITTI_SPLIT, SEMANTIC_KITTI, UNKNOWN_RGB
+from real_mini.errors import ConfigError
+from real_mini.rendering import (
+    IGNORE_RGB,
+    Camera,
+    backend,
+    highlight,
+    label_colors,
+    legend_for,
+    panels,
+    render_points,
+    render_scan,
+    save_png,
+    scan_colors,
+    score_colors,
+)
+from real_mini.rendering import renderer as renderer_mod
+
+# Every Open3D render in this file uses one size, so the process-wide renderer
+# is not resampled when this file runs alone.
+W, H = 320, 240
+GREY = (150, 150, 150)
+BLOBS = {  # centre -> colour; dense cubes of 1.2 m in front of the chase camera
+    (8.0, 3.0, -1.0): (255, 0, 0),
+    (12.0, -3.0, -1.0): (0, 0, 255),
+    (16.0, 1.0, 0.0): (245, 150, 100),  # a palette mid-tone: no sRGB drift allowed
+}
+
+
+def _scene(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    n = 8000
+    ground = np.c_[rng.uniform(0, 30, n), rng.uniform(-10, 10, n), np.full(n, -1.7)]
+    xyz, rgb = [ground], [np.tile(GREY, (n, 1))]
+    for c, col in BLOBS.items():
+        xyz.append(np.asarray(c) + rng.uniform(-0.6, 0.6, (3000, 3)))
+        rgb.append(np.tile(col, (3000, 1)))
+    return np.vstack(xyz), np.vstack(rgb).astype(np.uint8)
+
+
+def _centroid(img: np.ndarray, rgb: tuple[int, int, int]) -> np.ndarray:
+    rows, cols = np.nonzero((img == np.asarray(rgb, np.uint8)).all(axis=2))
+    assert len(rows) > 20, f"colour {rgb} is (almost) absent from the image"
+    return np.array([cols.mean(), rows.mean()])
+
+
+CAM = Camera.chase(distance=6.0, height=4.0, look_ahead=10.0)
+
+
+@pytest.fixture(scope="module")
+def o3d_ready() -> None:
+    if backend() != "open3d":
+        pytest.skip("Open3D offscreen rendering is not available here")
+
+
+# ------------------------------------------------------------------ camera
+def test_camera_projection_conventions() -> None:
+    uv, z = CAM.project(np.array([CAM.center]), W, H)
+    assert np.allclose(uv[0], [W / 2, H / 2]) and z[0] > 0
+    # chase: +y (left of the car) lands left of the image centre
+    uv, _ = CAM.project(np.array([[10.0, 5.0, -1.7], [10.0, -5.0, -1.7]]), W, H)
+    assert uv[0, 0] < W / 2 < uv[1, 0]
+    # bird's-eye: forward (+x) points up in the image, the scene fits
+    xyz, _ = _scene()
+    bev = Camera.birdseye(xyz, percentile=0)
+    uv, _ = bev.project(xyz, W, H)
+    assert (uv >= -1).all() and (uv[:, 0] <= W + 1).all() and (uv[:, 1] <= H + 1).all()
+    uv, _ = bev.project(np.array([[25.0, 0.0, -1.7], [5.0, 0.0, -1.7]]), W, H)
+    assert uv[0, 1] < uv[1, 1]
+    # orbit: distance kept; straight down is still a valid view
+    cam = Camera.orbit(180, 30, 20, center=(1, 2, 3))
+    assert np.isclose(np.linalg.norm(np.subtract(cam.eye, cam.center)), 20)
+    assert cam.eye[0] < 1  # azimuth 180 = behind
+    s, u, f = Camera.orbit(0, 90, 10).basis()
+    assert np.allclose([s @ u, s @ f, u @ f], 0, atol=1e-9)
+    # behind the camera -> NaN
+    uv, z = CAM.project(np.array([[-50.0, 0, 0]]), W, H)
+    assert z[0] < 0 and np.isnan(uv).all()
+
+
+# ------------------------------------------------------------------ colours
+def test_colors() -> None:
+    pal = SEMANTIC_KITTI.palette_array()
+    c = label_colors(np.array([1, -1, 9, 99]), pal)
+    assert c.dtype == np.uint8 and c.shape == (4, 3)
+    assert tuple(c[0]) == tuple(pal[1]) and tuple(c[2]) == tuple(pal[9])
+    assert tuple(c[1]) == IGNORE_RGB == tuple(c[3])
+    mp = KITTI_SPLIT.model_palette()
+    assert tuple(label_colors(np.array([0]), mp)[0]) == UNKNOWN_RGB
+
+    s = score_colors(np.array([0.0, 0.5, 1.0, np.nan]))
+    assert s.dtype == np.uint8 and s.shape == (4, 3)
+    assert tuple(s[3]) == IGNORE_RGB and tuple(s[0]) != tuple(s[2])
+    # explicit limits clip
+    assert np.array_equal(score_colors(np.array([-5.0, 5.0]), vmin=0, vmax=1),
+                          score_colors(np.array([0.0, 1.0])))
+
+    base = np.tile(np.array([[255, 0, 255]], np.uint8), (3, 1))
+    h = highlight(base, np.array([True, False, False]), dim=1.0)
+    assert tuple(h[0]) == UNKNOWN_RGB and tuple(h[1]) == (225, 225, 225)
+    assert np.array_equal(highlight(base, np.zeros(3, bool)), base)
+    with pytest.raises(ValueError):
+        highlight(base, np.zeros(2, bool))
+
+
+# ------------------------------------------------------------------ renderers
+def _check_image(img: np.ndarray, width: int = W, height: int = H) -> None:
+    assert img.shape == (height, width, 3) and img.dtype == np.uint8
+    assert (img != 255).any(axis=2).mean() > 0.05, "image is (almost) blank"
+
+
+def _expected_centroids() -> dict:
+    out = {}
+    for c, col in BLOBS.items():
+        uv, _ = CAM.project(np.array([c]), W, H)
+        out[col] = uv[0]
+    return out
+
+
+def test_fallback_render() -> None:
+    xyz, rgb = _scene()
+    img = render_points(xyz, rgb, CAM, W, H, point_size=2, backend_name="fallback")
+    _check_image(img)
+    for col, uv in _expected_centroids().items():
+        assert np.linalg.norm(_centroid(img, col) - uv) < 4
+        assert tuple(img[int(uv[1]), int(uv[0])]) == col
+    assert tuple(img[0, 0]) == (255, 255, 255)  # sky
+    # nearer points win: the red cube hides the ground behind it
+    assert tuple(img[int(_expected_centroids()[(255, 0, 0)][1]),
+                     int(_expected_centroids()[(255, 0, 0)][0])]) == (255, 0, 0)
+    # background colour and empty input
+    empty = render_points(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), CAM, W, H,
+                          background=(0, 0, 0), backend_name="fallback")
+    assert not empty.any()
+    with pytest.raises(ValueError):
+        render_points(xyz, rgb.astype(np.float32), CAM, W, H, backend_name="fallback")
+
+
+def test_open3d_render_matches_fallback(o3d_ready: None) -> None:
+    xyz, rgb = _scene()
+    img = render_points(xyz, rgb, CAM, W, H, point_size=2, backend_name="open3d")
+    _check_image(img)
+    again = render_points(xyz, rgb, CAM, W, H, point_size=2, backend_name="open3d")
+    assert np.array_equal(img, again), "repeated Open3D renders differ"
+    ref = render_points(xyz, rgb, CAM, W, H, point_size=2, backend_name="fallback")
+    for col in BLOBS.values():
+        assert np.linalg.norm(_centroid(img, col) - _centroid(ref, col)) < 3
+    assert tuple(img[0, 0]) == (255, 255, 255)
+    assert renderer_mod.renderers_created == 1
+
+
+def test_open3d_other_size_reuses_renderer(o3d_ready: None) -> None:
+    xyz, rgb = _scene()
+    render_points(xyz, rgb, CAM, W, H, backend_name="open3d")
+    img = render_points(xyz, rgb, CAM, 200, 100, backend_name="open3d")
+    _check_image(img, 200, 100)
+    ref = render_points(xyz, rgb, CAM, 200, 100, backend_name="fallback")
+    for col in BLOBS.values():
+        assert np.linalg.norm(_centroid(img, col) - _centroid(ref, col)) < 3
+    assert renderer_mod.renderers_created == 1
+
+
+def test_render_scan_colourings() -> None:
+    xyz, _ = _scene()
+    raw = np.full(len(xyz), 40)  # road
+    raw[-3000:] = 10  # car
+    raw[:100] = 300  # not in the learning map
+    pts = np.c_[xyz, np.linspace(0, 1, len(xyz))].astype(np.float32)
+    scan = Scan(pts, raw)
+    rgb, bar = scan_colors(scan, SEMANTIC_KITTI)
+    pal = SEMANTIC_KITTI.palette_array()
+    assert bar is None and tuple(rgb[-1]) == tuple(pal[1]) and tuple(rgb[0]) == IGNORE_RGB
+    assert tuple(rgb[200]) == tuple(pal[9])
+    img = render_scan(scan, SEMANTIC_KITTI, camera=CAM, width=W, height=H,
+                      backend_name="fallback")
+    _check_image(img)
+    assert ((img == pal[1]).all(axis=2)).sum() > 20
+    for mode in ("remission", "height", "range"):
+        rgb, bar = scan_colors(scan, None, mode)
+        assert rgb.shape == (len(scan), 3) and bar["vmax"] > bar["vmin"]
+    with pytest.raises(ConfigError):
+        scan_colors(Scan(pts), SEMANTIC_KITTI, "label")
+    with pytest.raises(ConfigError):
+        scan_colors(scan, SEMANTIC_KITTI, "colour")
+
+
+def test_backend_selection(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(renderer_mod, "_backend", None)
+    monkeypatch.setenv("REAL_MINI_RENDERER", "fallback")
+    assert backend() == "fallback"
+    monkeypatch.setattr(renderer_mod, "_backend", None)
+    monkeypatch.setenv("REAL_MINI_RENDERER", "vulkan")
+    with pytest.raises(ConfigError):
+        backend()
+    # a failed probe falls back and warns exactly once
+    monkeypatch.delenv("REAL_MINI_RENDERER")
+    monkeypatch.setattr(renderer_mod, "_backend", None)
+    monkeypatch.setattr(renderer_mod, "_warned", False)
+    monkeypatch.setattr(renderer_mod, "_probe_open3d", lambda: (False, "no Vulkan"))
+    with pytest.warns(RuntimeWarning, match="no Vulkan"):
+        assert backend() == "fallback"
+    monkeypatch.setattr(renderer_mod, "_backend", None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert backend() == "fallback"
+
+
+# ------------------------------------------------------------------ figures
+def test_panels_and_atomic_save(tmp_path) -> None:
+    xyz, rgb = _scene()
+    img = render_points(xyz, rgb, CAM, W, H, backend_name="fallback")
+    names = ("car", "road")
+    pal = SEMANTIC_KITTI.palette_array()
+    leg = legend_for(names, pal[[SEMANTIC_KITTI.train_id(n) for n in names]])
+    assert leg[0] == ("car", tuple(int(v) for v in pal[1]))
+    fig = panels([img, img], ["a", "b"], legend=leg,
+                 colorbar={"cmap": "viridis", "vmin": 0, "vmax": 1, "label": "score"})
+    out = save_png(fig, tmp_path / "deep" / "er" / "fig.png")
+    assert out.exists()
+    with Image.open(out) as im:
+        assert im.format == "PNG" and im.size[0] > 2 * W
+    arr_path = save_png(img, tmp_path / "deep" / "img.png")
+    assert np.array_equal(np.asarray(Image.open(arr_path).convert("RGB")), img)
+    # overwrite in place; no temporary files left behind
+    save_png(img[::2, ::2].copy(), arr_path)
+    assert Image.open(arr_path).size == (W // 2, H // 2)
+    leftovers = [p.name for p in tmp_path.rglob("*") if p.is_file()]
+    assert sorted(leftovers) == ["fig.png", "img.png"]
+    with pytest.raises(ValueError):
+        save_png(img.astype(np.float32), tmp_path / "bad.png")
+    assert not any(p.name.startswith(".bad") for p in tmp_path.iterdir())
+    assert not (tmp_path / "bad.png").exists()
