@@ -153,12 +153,14 @@ def write_semantickitti(root: str | os.PathLike, sequence: str, frame: int, scan
     """Write ``scan`` into ``root/sequences/<sequence>/`` atomically; return the .bin path."""
     seq = Path(root) / "sequences" / sequence
     bin_path = seq / "velodyne" / f"{frame:06d}.bin"
-    write_bytes_atomic(bin_path, np.ascontiguousarray(scan.points, dtype=np.float32).tobytes())
-    if scan.semantic is not None:
+    label = None
+    if scan.semantic is not None:  # validate before writing anything
         instance = scan.instance if scan.instance is not None else np.zeros(len(scan), np.uint32)
         if int(np.max(instance, initial=0)) > 0xFFFF or int(np.max(scan.semantic)) > 0xFFFF:
             raise FormatError(f"{bin_path}: ids do not fit the 16+16-bit SemanticKITTI label")
         label = (instance.astype(np.uint32) << 16) | scan.semantic.astype(np.uint32)
+    write_bytes_atomic(bin_path, np.ascontiguousarray(scan.points, dtype=np.float32).tobytes())
+    if label is not None:
         write_bytes_atomic(kitti_label_path(bin_path), label.tobytes())
     return bin_path
 

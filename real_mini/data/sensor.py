@@ -33,13 +33,13 @@ class SensorConfig:
     max_range: float
     min_range: float = 2.5
     range_noise: float = 0.015
-    drop_rate: float = 0.03
+    drop_rate: float = 0.02
     grazing_drop: float = 0.5  # extra drop probability at cos(incidence) -> 0
-    dark_drop: float = 0.6  # extra drop probability for remission -> 0
+    dark_drop: float = 0.2  # extra drop probability for remission -> 0
     low_beam_loss: float = 0.45  # ego-vehicle occlusion of the lowest beams (KITTI rings 52-63)
     low_beam_deg: float = -19.0
-    range_atten: float = 70.0
-    remission_noise: float = 0.18  # sigma of the log-normal remission factor
+    range_atten: float = 45.0
+    remission_noise: float = 0.2  # sigma of the log-normal remission factor
 
     @property
     def n_beams(self) -> int:
@@ -134,32 +134,33 @@ def simulate(
     normals = hit["primitive_normals"].numpy()
     cast_seconds = time.perf_counter() - t0
 
-    ok = np.isfinite(t_hit) & (t_hit < cfg.max_range) & (t_hit > cfg.min_range)
+    # incidence on all rays first: 1-D gathers are much cheaper than (N, 3) ones
+    cos_all = np.abs(np.einsum("ij,ij->i", dirs, normals))
+    ok = (t_hit < cfg.max_range) & (t_hit > cfg.min_range)  # inf (miss) fails the first test
     idx = np.nonzero(ok)[0]
     r = t_hit[idx]
-    d = dirs[idx]
-    cos_inc = np.abs(np.einsum("ij,ij->i", d, normals[idx]))
+    cos_inc = cos_all[idx]
     pid = prim[idx].astype(np.int64)
 
-    # Lambert-like falloff, softened because KITTI remission is partly range/angle calibrated
-    rem = reflectivity[pid] * (0.75 + 0.25 * cos_inc)
+    # Lambert-like falloff, softened because KITTI remission is partly range/angle calibrated;
     # far returns come back weaker (residual range dependence of KITTI remission)
-    rem = rem / (1.0 + (r / cfg.range_atten) ** 2)
-    rem = rem * np.exp(cfg.remission_noise * rng.standard_normal(idx.size, dtype=np.float32))
-    rem = np.clip(rem, 0.0, 1.0).astype(np.float32)
+    rem = reflectivity[pid] * (0.6 + 0.4 * cos_inc) / (1.0 + (r / cfg.range_atten) ** 2)
+    # log-uniform speckle with the configured sigma (cheaper than a Gaussian draw)
+    u = rng.random(idx.size, dtype=np.float32) - 0.5
+    rem = np.clip(rem * np.exp((cfg.remission_noise * 3.4641) * u), 0.0, 1.0).astype(np.float32)
 
+    el = _beam_el32(cfg)[idx // cfg.n_azimuth]
     p_drop = (
         cfg.drop_rate
         + cfg.grazing_drop * np.clip(1.0 - cos_inc / 0.12, 0.0, 1.0)
-        + cfg.dark_drop * np.clip(1.0 - rem / 0.06, 0.0, 1.0)
+        + cfg.dark_drop * np.clip(1.0 - rem / 0.02, 0.0, 1.0)
         + 0.5 * np.clip((r - 0.7 * cfg.max_range) / (0.3 * cfg.max_range), 0.0, 1.0)
+        + cfg.low_beam_loss * np.clip(
+            (cfg.low_beam_deg - el) / (cfg.low_beam_deg - _beam_el32(cfg)[-1] + 1e-6), 0.0, 1.0)
     )
-    el = _beam_el32(cfg)[idx // cfg.n_azimuth]
-    p_drop = p_drop + cfg.low_beam_loss * np.clip(
-        (cfg.low_beam_deg - el) / (cfg.low_beam_deg - _beam_el32(cfg)[-1] + 1e-6), 0.0, 1.0)
-    keep = rng.random(idx.size, dtype=np.float32) >= p_drop
-    idx, r, d, rem, pid = idx[keep], r[keep], d[keep], rem[keep], pid[keep]
+    keep = np.nonzero(rng.random(idx.size, dtype=np.float32) >= p_drop)[0]
+    idx, r, rem, pid = idx[keep], r[keep], rem[keep], pid[keep]
     r = r + cfg.range_noise * rng.standard_normal(r.size, dtype=np.float32)
-    xyz = (d * r[:, None]).astype(np.float32)
+    xyz = dirs[idx] * r[:, None]
     ring = (idx // cfg.n_azimuth).astype(np.int16)
     return SensorReturn(xyz=xyz, remission=rem, ring=ring, primitive=pid, cast_seconds=cast_seconds)

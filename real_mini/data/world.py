@@ -68,9 +68,9 @@ class WorldConfig:
     novel_kinds: tuple[str, ...]  # roles of the novel objects of this world
     novel_rate: float = 0.9  # mean novel objects (or groups) per scan, per kind group
     crossing_prob: float = 0.35
-    parked_prob: float = 0.35  # occupancy of a parking slot
-    moving_cars: float = 2.0  # mean moving cars per scan
-    street_length: float = 110.0  # half length of the street (m)
+    parked_prob: float = 0.25  # occupancy of a parking slot
+    moving_cars: float = 1.5  # mean moving cars per scan
+    street_length: float = 85.0  # half length of the street (m); little is seen beyond
 
     @property
     def taxonomy_obj(self) -> Taxonomy:
@@ -81,7 +81,7 @@ def world_config(world: str) -> WorldConfig:
     """Default config of a world: ``kitti`` (HDL-64E) or ``nuscenes`` (HDL-32E)."""
     if world == "kitti":
         return WorldConfig(world="kitti", sensor=HDL64E, taxonomy="semantickitti",
-                           novel_kinds=("bus", "tram", "caravan", "trailer"), novel_rate=0.9)
+                           novel_kinds=("bus", "tram", "caravan", "trailer"), novel_rate=1.0)
     if world == "nuscenes":
         return WorldConfig(world="nuscenes", sensor=HDL32E, taxonomy="nuscenes",
                            novel_kinds=("barrier", "construction", "cone", "trailer"),
@@ -266,7 +266,7 @@ def _person_template(pose: str = "walk"):
         (*_box(0.03, -0.28, 1.12, 0.12, 0.1, 0.6), T_BODY),
         (*_box(-0.03, 0.28, 1.12, 0.12, 0.1, 0.6), T_BODY),
     ]
-    hv, hf = _ico(1)
+    hv, hf = _ico(0)
     parts.append((hv * [0.11, 0.1, 0.13] + [0, 0, 1.62], hf, T_BODY))
     if pose == "ride":
         v, f, t = _merge(parts)
@@ -315,13 +315,14 @@ def _canopy_variants():
     """
     rng = np.random.default_rng(1234)
     out = []
-    v2, f2 = _ico(2)
+    # low-poly on purpose: canopies dominate the triangle count and thus the cast time
     v1, f1 = _ico(1)
+    v0, f0 = _ico(0)
     for _ in range(8):
-        vo = v2 * rng.uniform(0.85, 1.15, (len(v2), 1))
-        keep = rng.random(len(f2)) > 0.35
-        vi = v1 * rng.uniform(0.6, 0.8, (len(v1), 1))
-        out.append(_merge([(vo, f2[keep], T_BODY), (vi, f1, T_BODY)]))
+        vo = v1 * rng.uniform(0.8, 1.2, (len(v1), 1))
+        keep = rng.random(len(f1)) > 0.3
+        vi = v0 * rng.uniform(0.55, 0.8, (len(v0), 1))
+        out.append(_merge([(vo, f1[keep], T_BODY), (vi, f0, T_BODY)]))
     return out
 
 
@@ -409,9 +410,10 @@ class _Soup:
 
 def _vehicle_refl(rng, body=None):
     # tags: body (paint), glass, wheel, light/plate, second part
-    paint = rng.choice([0.08, 0.15, 0.25, 0.35, 0.5, 0.7], p=[0.15, 0.2, 0.2, 0.2, 0.15, 0.1])
+    # glossy paint reflects the beam away: most real car returns are dark (KITTI median ~0)
+    paint = rng.choice([0.02, 0.05, 0.1, 0.2, 0.35, 0.5], p=[0.3, 0.25, 0.15, 0.12, 0.1, 0.08])
     body = paint if body is None else body
-    return [body, 0.06, 0.05, 0.9, 0.3]
+    return [body, 0.03, 0.04, 0.9, 0.3]
 
 
 _CAR_KINDS = ("compact", "sedan", "suv", "van", "pickup")
@@ -427,11 +429,11 @@ def _car(soup, rng, x, y, yaw, role):
 
 
 def _tree(soup, rng, x, y, z, small=False):
-    h = rng.uniform(1.5, 3.5) if not small else rng.uniform(1.0, 2.0)
+    h = rng.uniform(0.8, 2.8) if not small else rng.uniform(0.5, 1.2)
     rt = rng.uniform(0.1, 0.28)
     v, f = _cyl(x, y, z, rt, h + 0.5, n=8)
     soup.add(v, f, "trunk", rng.uniform(0.3, 0.45))
-    r = rng.uniform(1.6, 3.8) if not small else rng.uniform(0.9, 1.6)
+    r = rng.uniform(1.8, 4.2) if not small else rng.uniform(0.9, 1.6)
     var = _canopy_variants()[rng.integers(8)]
     sc = np.array([r * rng.uniform(0.85, 1.15), r * rng.uniform(0.85, 1.15),
                    r * rng.uniform(0.75, 1.3)])
@@ -482,7 +484,7 @@ def _terrain(soup, rng, x0, x1, y0, y1, z, role="terrain", cell=2.0, rough=0.06)
 
 def _building(soup, rng, x0, x1, yf, s, height, depth, z):
     """Block with a facade at y = s*yf; storeys get slightly different setbacks."""
-    refl = rng.uniform(0.25, 0.5)
+    refl = rng.uniform(0.3, 0.7)
     yc = s * (yf + depth / 2)
     v, f = _box((x0 + x1) / 2, yc, z + height / 2, x1 - x0, depth, height)
     soup.add(v, f, "building", refl)
@@ -505,6 +507,7 @@ def _building(soup, rng, x0, x1, yf, s, height, depth, z):
 class _Side:
     s: int
     park_w: float
+    park_role: str
     curb_h: float
     walk_w: float
     green_w: float
@@ -518,21 +521,22 @@ def _side_params(rng, style):
     if style == "urban":
         green, dens, max_h = rng.choice([0.0, 0.0, 1.5, 3.0]), rng.uniform(0.6, 0.9), 22.0
     elif style == "suburban":
-        green, dens, max_h = rng.uniform(2.0, 8.0), rng.uniform(0.35, 0.7), 10.0
+        green, dens, max_h = rng.uniform(2.0, 12.0), rng.uniform(0.3, 0.65), 10.0
     else:
-        green, dens, max_h = rng.uniform(4.0, 15.0), rng.uniform(0.0, 0.2), 8.0
+        green, dens, max_h = rng.uniform(5.0, 25.0), rng.uniform(0.0, 0.2), 8.0
     return dict(
-        park_w=rng.choice([0.0, 2.4]) if style != "rural" else 0.0,
+        park_w=float(rng.choice([0.0, 2.2, 2.4])) if style != "rural" else 0.0,
+        park_role="parking" if rng.random() < 0.4 else "road",  # cars parked on the road edge
         curb_h=rng.uniform(0.1, 0.18), walk_w=rng.uniform(1.5, 4.5) if style != "rural"
         else rng.choice([0.0, 1.5]), green_w=float(green),
-        setback=rng.uniform(0.0, 4.0) if style == "urban" else rng.uniform(2.0, 10.0), density=dens, max_h=max_h, plaza=rng.random() < 0.05,
+        setback=rng.uniform(0.0, 4.0) if style == "urban" else rng.uniform(2.0, 10.0), density=dens, max_h=max_h, plaza=rng.random() < 0.02,
     )
 
 
 def _street(soup, rng, cfg, hw, sides, intervals, road_range, lanes, style, is_main):
     """Road, lane markings and both sides of a street along local x."""
     xa, xb = road_range
-    soup.quad(xa, xb, -hw, hw, 0.0, "road", rng.uniform(0.33, 0.42))
+    soup.quad(xa, xb, -hw, hw, 0.0, "road", rng.uniform(0.36, 0.46))
     # lane markings: centre dashes and edge lines, bright paint just above the asphalt
     if rng.random() < 0.75:
         dash = np.arange(xa, xb, 9.0)
@@ -548,7 +552,8 @@ def _street(soup, rng, cfg, hw, sides, intervals, road_range, lanes, style, is_m
                 continue
             e0 = hw
             if sd.park_w > 0:
-                soup.quad(a, b, s * e0, s * (e0 + sd.park_w), 0.0, "parking", rng.uniform(0.3, 0.4))
+                refl = rng.uniform(0.3, 0.4)
+                soup.quad(a, b, s * e0, s * (e0 + sd.park_w), 0.0, sd.park_role, refl)
                 e0 += sd.park_w
             e1 = e0 + sd.walk_w
             hc = sd.curb_h
@@ -587,9 +592,9 @@ def _street(soup, rng, cfg, hw, sides, intervals, road_range, lanes, style, is_m
                         v, f = _box((xl + x1) / 2, s * (yf + rng.uniform(-1, 1)), hc + hf / 2,
                                     x1 - xl, 0.06, hf)
                         soup.add(v, f, "fence", rng.uniform(0.15, 0.4))
-                    elif u < 0.65 and x1 - xl > 2:
+                    elif u < 0.75 and x1 - xl > 2:
                         _hedge(soup, rng, xl, x1, s * (yf + 0.5), hc, rng.uniform(0.8, 1.6))
-                    for _ in range(rng.poisson(2.0 if style != "urban" else 1.0)):
+                    for _ in range(rng.poisson(2.5 if style != "urban" else 1.2)):
                         _tree(soup, rng, rng.uniform(xl, x1), s * (yf + rng.uniform(2, 15)), hc)
                     x = x1
             # street trees, bushes, lamps and signs along this side
@@ -599,14 +604,23 @@ def _street(soup, rng, cfg, hw, sides, intervals, road_range, lanes, style, is_m
                 for x in np.arange(a + rng.uniform(0, spacing), b, spacing):
                     if rng.random() < 0.85:
                         _tree(soup, rng, x + rng.normal(0, 0.5), s * yt, hc)
+            if sd.green_w > 1.5 and rng.random() < 0.5:
+                # hedge rows and shrubs right behind the sidewalk (very common in KITTI)
+                xh = a
+                while xh < b - 2:
+                    lh = rng.uniform(4, 25)
+                    if rng.random() < 0.6:
+                        _hedge(soup, rng, xh, min(xh + lh, b), s * (e1 + 0.8), hc,
+                               rng.uniform(0.7, 1.4))
+                    xh += lh + rng.uniform(1, 8)
             if sd.green_w > 1.5:
-                for _ in range(rng.poisson(0.06 * (b - a))):
+                for _ in range(rng.poisson(0.1 * (b - a))):
                     _bush(soup, rng, rng.uniform(a, b), s * rng.uniform(e1 + 0.5, e2 - 0.3), hc,
                           rng.uniform(0.4, 1.4))
             lamp_sp = rng.uniform(20, 40)
             for x in np.arange(a + rng.uniform(0, lamp_sp), b, lamp_sp):
                 v, f = _cyl(x, s * (e0 + 0.5), hc, rng.uniform(0.08, 0.15), rng.uniform(5, 9), n=8)
-                soup.add(v, f, "pole", rng.uniform(0.25, 0.45))
+                soup.add(v, f, "pole", rng.uniform(0.05, 0.5))
             for _ in range(rng.poisson(0.025 * (b - a))):
                 x = rng.uniform(a, b)
                 hp = rng.uniform(2.0, 3.2)
@@ -628,13 +642,10 @@ def _street(soup, rng, cfg, hw, sides, intervals, road_range, lanes, style, is_m
                          np.pi / 2 + rng.normal(0, 0.2), "bicycle", [0.3, 0.1, 0.08, 0.8, 0.3],
                          z=hc)
             # parked vehicles along the curb (parking strip, or the road edge)
-            yc = (hw + sd.park_w / 2) if sd.park_w > 0 else hw - 1.0
-            if sd.park_w > 0 or (style != "rural" and rng.random() < 0.5):
+            yc = hw + sd.park_w / 2
+            if sd.park_w > 0:
                 x = a + rng.uniform(0, 3)
                 while x < b - 4:
-                    if is_main and abs(x) < 4 and sd.park_w == 0 and abs(yc) < 2:
-                        x += 6
-                        continue
                     u = rng.random()
                     yaw = (0.0 if s < 0 else np.pi) + rng.normal(0, 0.03)
                     if u < cfg.parked_prob:
@@ -668,9 +679,9 @@ def _generate(config: WorldConfig, seed: int):
     soup = _Soup(roles)
     L = config.street_length
 
-    style = rng.choice(["urban", "suburban", "rural"], p=[0.3, 0.4, 0.3])
-    n_lanes = int(rng.choice([2, 2, 3, 4]))
-    lane_w = rng.uniform(2.9, 3.6)
+    style = rng.choice(["urban", "suburban", "rural"], p=[0.25, 0.45, 0.3])
+    n_lanes = int(rng.choice([2, 2, 2, 3, 4]))
+    lane_w = rng.uniform(2.75, 3.5)
     hw = n_lanes * lane_w / 2
     lanes = [-hw + k * lane_w for k in range(n_lanes + 1)]
     lane_c = [-hw + (k + 0.5) * lane_w for k in range(n_lanes)]
@@ -704,7 +715,9 @@ def _generate(config: WorldConfig, seed: int):
 
     # moving traffic in the lanes (the ego lane keeps a gap around the sensor)
     ego_lane = int(rng.integers(n_lanes))
-    occupied = [(ego_lane, -7.0, 7.0)]
+    # keep the ego lane free around the sensor, and neighbours out of arm's reach
+    occupied = [(ego_lane, -7.0, 7.0)] + [(k, -4.0, 4.0) for k in range(n_lanes)]
+    _novel(soup, rng, config, hw, lane_c, occupied, sides)
     n_moving = rng.poisson(config.moving_cars)
     for _ in range(n_moving + 12):
         if n_moving <= 0:
@@ -730,7 +743,6 @@ def _generate(config: WorldConfig, seed: int):
         soup.obj(_twowheeler_template("bicyclist"), x, s * (hw - 0.7), 0.0 if s < 0 else np.pi,
                  "bicyclist", [0.3, 0.1, 0.08, 0.8, 0.3], scale=rng.uniform(0.92, 1.05))
 
-    _novel(soup, rng, config, hw, lane_c, occupied, sides)
 
     # sensor pose: in the ego lane, heading along the street with a little yaw
     ys = lane_c[ego_lane] + rng.normal(0, 0.3)
@@ -747,7 +759,7 @@ def _generate(config: WorldConfig, seed: int):
 
 
 def _street_road_only(soup, rng, hw, xr):
-    soup.quad(xr[0], xr[1], -hw, hw, 0.0, "road", rng.uniform(0.33, 0.42))
+    soup.quad(xr[0], xr[1], -hw, hw, 0.0, "road", rng.uniform(0.36, 0.46))
 
 
 def _novel(soup, rng, config, hw, lane_c, occupied, sides):
@@ -757,48 +769,69 @@ def _novel(soup, rng, config, hw, lane_c, occupied, sides):
         for _ in range(n):
             kind = str(rng.choice(config.novel_kinds, p=[0.4, 0.15, 0.25, 0.2]))
             x = rng.choice([-1, 1]) * rng.uniform(10, 45)
-            if kind in ("bus", "tram") and rng.random() < 0.7:
-                lane = int(rng.integers(len(lane_c)))
-                ln = 14 if kind == "bus" else 28
-                if not _free(occupied, lane, x - ln / 2, x + ln / 2):
-                    continue
-                occupied.append((lane, x - ln / 2, x + ln / 2))
-                y, yaw = lane_c[lane], rng.choice([0.0, np.pi])
-            else:  # parked at the curb (bus stop, caravan, trailer)
-                s = rng.choice([-1, 1])
-                y, yaw = s * (hw - 1.3), (0.0 if s < 0 else np.pi)
+            # driving, or stopped at the kerb lane (bus stop, caravan/trailer left on the road)
+            lane = int(rng.choice([0, len(lane_c) - 1])) if rng.random() < 0.5 else int(
+                rng.integers(len(lane_c)))
+            ln = {"bus": 14.0, "tram": 29.0, "caravan": 8.5, "trailer": 9.5}[kind]
+            for _try in range(4):
+                if _free(occupied, lane, x - ln / 2, x + ln / 2):
+                    break
+                x = rng.choice([-1, 1]) * rng.uniform(8, 45)
+            else:
+                continue
+            occupied.append((lane, x - ln / 2, x + ln / 2))
+            y = lane_c[lane] + rng.normal(0, 0.2)
+            yaw = 0.0 if lane_c[lane] < 0 else np.pi
             tmpl = _box_vehicle_template(kind)
             soup.obj(tmpl, x, y, yaw + rng.normal(0, 0.02), kind, _vehicle_refl(rng),
                      scale=rng.uniform(0.9, 1.08))
         return
-    # nuScenes: each novel class appears in its own share of scans
+    # nuScenes: each novel class appears in its own share of scans, in a kerb lane
+    def reserve(length, near, far):
+        for _try in range(4):
+            side = int(rng.integers(2))
+            lane = 0 if side == 0 else len(lane_c) - 1
+            x0 = rng.choice([-1, 1]) * rng.uniform(near, far)
+            if _free(occupied, lane, x0 - 1, x0 + length + 1):
+                occupied.append((lane, x0 - 1, x0 + length + 1))
+                return lane, x0, (-1 if lane_c[lane] < 0 else 1)
+        return None
+
     if rng.random() < config.novel_rate:  # barrier rows (road works, lane closures)
-        s = rng.choice([-1, 1])
-        x0 = rng.choice([-1, 1]) * rng.uniform(6, 30)
         seg = rng.uniform(1.5, 2.5)
-        for k in range(int(rng.integers(3, 9))):
+        k = int(rng.integers(3, 9))
+        got = reserve(k * (seg + 0.1), 6, 30)
+        if got:
+            lane, x0, s = got
             v, f = _hexa(-seg / 2, seg / 2, 0.55, 0.0, -seg / 2, seg / 2, 0.25, 0.85)
-            soup.obj((v, f, np.zeros(len(f), np.int8)), x0 + k * (seg + 0.1), s * (hw - 0.5),
-                     0.0, "barrier", [rng.uniform(0.3, 0.6)])
+            tmpl = (v, f, np.zeros(len(f), np.int8))
+            for j in range(k):
+                soup.obj(tmpl, x0 + j * (seg + 0.1) + seg / 2, s * (hw - 0.5), 0.0, "barrier",
+                         [rng.uniform(0.3, 0.6)])
     if rng.random() < config.novel_rate:  # traffic cones
-        s = rng.choice([-1, 1])
-        x0 = rng.choice([-1, 1]) * rng.uniform(5, 25)
-        cone = _cone_template()
-        for k in range(int(rng.integers(3, 9))):
-            soup.obj(cone, x0 + k * rng.uniform(1.5, 3), s * (hw - rng.uniform(0.3, 1.5)), 0.0,
-                     "cone", [0.55, 0.9])
-    for kind, p in (("construction", 0.5 * config.novel_rate), ("trailer", 0.5 * config.novel_rate)):
-        if rng.random() < p:
-            s = rng.choice([-1, 1])
-            x = rng.choice([-1, 1]) * rng.uniform(8, 35)
-            soup.obj(_box_vehicle_template(kind), x, s * (hw - 1.3), 0.0 if s < 0 else np.pi,
-                     kind, _vehicle_refl(rng), scale=rng.uniform(0.85, 1.05))
-    if rng.random() < 0.3:
+        k = int(rng.integers(3, 9))
+        step = rng.uniform(1.5, 3)
+        got = reserve(k * step, 5, 25)
+        if got:
+            lane, x0, s = got
+            for j in range(k):
+                soup.obj(_cone_template(), x0 + j * step, s * (hw - rng.uniform(0.3, 1.5)), 0.0,
+                         "cone", [0.55, 0.9])
+    for kind in ("construction", "trailer"):
+        if rng.random() < 0.5 * config.novel_rate:
+            got = reserve(8.0, 8, 35)
+            if got:
+                lane, x0, s = got
+                soup.obj(_box_vehicle_template(kind), x0 + 4, lane_c[lane],
+                         0.0 if s < 0 else np.pi, kind, _vehicle_refl(rng),
+                         scale=rng.uniform(0.85, 1.05))
+    if rng.random() < 0.3:  # buses are an old class in nuScenes
         lane = int(rng.integers(len(lane_c)))
         x = rng.uniform(-40, 40)
         if _free(occupied, lane, x - 7, x + 7):
-            soup.obj(_box_vehicle_template("bus"), x, lane_c[lane], rng.choice([0.0, np.pi]),
-                     "bus", _vehicle_refl(rng))
+            occupied.append((lane, x - 7, x + 7))
+            soup.obj(_box_vehicle_template("bus"), x, lane_c[lane],
+                     0.0 if lane_c[lane] < 0 else np.pi, "bus", _vehicle_refl(rng))
 
 
 @cache

@@ -10,7 +10,6 @@ that names the field, where the reference code silently dropped the RC head.
 from __future__ import annotations
 
 import pickle
-import zipfile
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -121,7 +120,7 @@ def read_checkpoint(path: str | Path) -> dict:
             f"{path}: refused: the file holds objects other than tensors and plain data "
             f"(it could run code when loaded): {str(e).splitlines()[0]}"
         ) from e
-    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as e:
+    except Exception as e:  # torch raises many types on garbage: KeyError, EOFError, ...
         raise CheckpointError(f"{path}: corrupted or truncated checkpoint ({e})") from e
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a real-mini checkpoint (format {CHECKPOINT_FORMAT})")

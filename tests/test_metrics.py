@@ -1,0 +1,77 @@
+import numpy as np
+import pytest
+from sklearn.metrics import (
+    auc,
+    average_precision_score,
+    jaccard_score,
+    precision_recall_curve,
+    roc_auc_score,
+    roc_curve,
+)
+from sklearn.metrics import confusion_matrix as sk_confusion
+
+from real_mini.evaluation.metrics import (
+    confusion_matrix,
+    iou_per_class,
+    miou,
+    open_set_metrics,
+    pick_threshold,
+    unknown_prf,
+)
+
+
+def test_hand_computed_case():
+    # scores: unknown points 0.9, 0.4; known points 0.8, 0.1
+    y = np.array([1, 0, 1, 0], bool)
+    s = np.array([0.9, 0.8, 0.4, 0.1])
+    m = open_set_metrics(y, s)
+    assert m["auroc"] == pytest.approx(0.75)
+    # PR points: (r=.5,p=1), (r=.5,p=.5), (r=1,p=2/3), (r=1,p=.5); AP = .5*1 + .5*(2/3)
+    assert m["aupr_ap"] == pytest.approx(0.5 + 0.5 * 2 / 3)
+    assert m["fpr95"] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_against_scikit_learn_with_ties(seed):
+    r = np.random.default_rng(seed)
+    y = r.random(3000) < 0.08
+    s = np.round(r.random(3000) + 0.6 * y, 2)  # rounding creates many ties
+    m = open_set_metrics(y, s)
+    p, rc, _ = precision_recall_curve(y, s)
+    fpr, tpr, _ = roc_curve(y, s, drop_intermediate=False)
+    assert m["auroc"] == pytest.approx(roc_auc_score(y, s))
+    assert m["aupr"] == pytest.approx(auc(rc, p))
+    assert m["aupr_ap"] == pytest.approx(average_precision_score(y, s))
+    assert m["fpr95"] == pytest.approx(fpr[np.searchsorted(tpr, 0.95)])
+
+
+def test_confusion_and_miou_against_scikit_learn():
+    r = np.random.default_rng(0)
+    t = r.integers(-1, 5, 2000)
+    p = np.where(r.random(2000) < 0.7, t, r.integers(0, 5, 2000)).clip(0)
+    conf = confusion_matrix(t, p, 5)
+    keep = t >= 0
+    np.testing.assert_array_equal(conf, sk_confusion(t[keep], p[keep], labels=range(5)))
+    np.testing.assert_allclose(iou_per_class(conf), jaccard_score(t[keep], p[keep], average=None,
+                                                                  labels=range(5)))
+    assert miou(conf, [1, 2]) == pytest.approx(np.mean(iou_per_class(conf)[[1, 2]]))
+
+
+def test_absent_class_is_skipped_not_zero():
+    conf = confusion_matrix(np.array([0, 0, 1]), np.array([0, 0, 1]), 3)
+    assert np.isnan(iou_per_class(conf)[2])
+    assert miou(conf, [0, 1, 2]) == 1.0
+
+
+def test_threshold_picking_and_prf():
+    y = np.array([0, 0, 0, 1, 1, 0, 1], bool)
+    s = np.array([0.1, 0.2, 0.3, 0.7, 0.8, 0.6, 0.9])
+    th = pick_threshold(y, s, "f1")
+    assert th == pytest.approx(0.7)
+    assert unknown_prf(y, s >= th) == {"precision": 1.0, "recall": 1.0, "iou": 1.0}
+    assert pick_threshold(y, s, "tpr", 0.95) == pytest.approx(0.7)
+
+
+def test_degenerate_inputs_give_nan():
+    m = open_set_metrics(np.zeros(5, bool), np.arange(5.0))
+    assert all(np.isnan(v) for v in m.values())

@@ -1,0 +1,107 @@
+import pickle
+
+import pytest
+import torch
+
+from real_mini.data.taxonomy import KITTI_SPLIT, NUSCENES_SPLIT
+from real_mini.errors import CheckpointError, ConfigError
+from real_mini.model.network import ModelConfig, RealNet, load_checkpoint, save_checkpoint
+
+SMALL = dict(height=16, width=64, widths=(8, 16), feat_dim=16)
+
+
+def _points(n=500, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    p = torch.randn(n, 4, generator=g) * torch.tensor([15.0, 15.0, 1.0, 0.2])
+    return p, torch.zeros(n, dtype=torch.long)
+
+
+def test_every_point_gets_a_prediction_and_eq2_layout():
+    torch.manual_seed(0)
+    model = RealNet(ModelConfig(num_classes=18, num_redundant=3, **SMALL)).eval()
+    pts, b = _points()
+    out = model(pts, b, 1)
+    assert out.normal.shape == (500, 18) and out.redundant.shape == (500, 3)
+    lo = model.logits_open(out)
+    assert lo.shape == (500, 19)
+    assert torch.equal(lo[:, 0], out.redundant.max(1).values)  # Eq. 2: max over RCs
+    assert torch.equal(lo[:, 1:], out.normal)
+
+
+def test_promotion_eq3_keeps_old_logits_and_moves_the_right_rc():
+    torch.manual_seed(0)
+    model = RealNet(ModelConfig(num_classes=12, num_redundant=5, **SMALL)).eval()
+    pts, b = _points()
+    with torch.no_grad():
+        before = model(pts, b, 1)
+        model.promote(2)
+        after = model(pts, b, 1)
+    assert torch.equal(before.normal, after.normal)
+    lo = model.logits_open(after)
+    assert lo.shape == (500, 1 + 12 + 2)
+    assert torch.equal(lo[:, 1:13], before.normal)  # old logits bit-identical
+    assert torch.equal(lo[:, 13:], after.redundant[:, :2])  # RC 1..n -> new classes
+    assert torch.equal(lo[:, 0], after.redundant[:, 2:].max(1).values)  # rest stays unknown
+    assert model.logits_closed(after).shape == (500, 14)  # Eq. 14
+    with pytest.raises(ConfigError, match="larger r"):
+        model.promote(5)
+
+
+def test_checkpoint_round_trip(tmp_path):
+    torch.manual_seed(0)
+    model = RealNet(ModelConfig(num_classes=18, num_redundant=3, **SMALL)).eval()
+    path = save_checkpoint(tmp_path / "m.pt", model, KITTI_SPLIT, "open", {"epoch": 3})
+    back, payload = load_checkpoint(path, split=KITTI_SPLIT, stage="open")
+    back.eval()
+    pts, b = _points()
+    with torch.no_grad():
+        assert torch.equal(model.logits_open(model(pts, b, 1)), back.logits_open(back(pts, b, 1)))
+    assert payload["epoch"] == 3 and payload["split"]["novel"] == ["other-vehicle"]
+
+
+def test_strict_mismatch_errors(tmp_path):
+    model = RealNet(ModelConfig(num_classes=18, num_redundant=3, **SMALL))
+    path = save_checkpoint(tmp_path / "m.pt", model, KITTI_SPLIT, "open")
+    with pytest.raises(CheckpointError, match="trained on split"):
+        load_checkpoint(path, split=NUSCENES_SPLIT)
+    with pytest.raises(CheckpointError, match="expected 'closed'"):
+        load_checkpoint(path, stage="closed")
+    other = RealNet(ModelConfig(num_classes=18, num_redundant=2, **SMALL))
+    from real_mini.model.network import load_weights, read_checkpoint
+
+    with pytest.raises(CheckpointError, match=r"redundancy classifiers \(r\)"):
+        load_weights(other, read_checkpoint(path)["state_dict"], str(path))
+    closed = RealNet(ModelConfig(num_classes=18, num_redundant=0, **SMALL))
+    with pytest.raises(CheckpointError, match="no RC head"):
+        load_weights(closed, read_checkpoint(path)["state_dict"], str(path))
+
+
+def test_corrupt_truncated_and_malicious_checkpoints(tmp_path):
+    model = RealNet(ModelConfig(num_classes=18, num_redundant=3, **SMALL))
+    path = save_checkpoint(tmp_path / "m.pt", model, KITTI_SPLIT, "open")
+    data = path.read_bytes()
+    (tmp_path / "trunc.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="corrupted or truncated"):
+        load_checkpoint(tmp_path / "trunc.pt")
+    (tmp_path / "junk.pt").write_bytes(b"hello world")
+    with pytest.raises(CheckpointError):
+        load_checkpoint(tmp_path / "junk.pt")
+
+    marker = tmp_path / "pwned"
+
+    class Evil:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    torch.save({"format": "real-mini-checkpoint/1", "x": Evil()}, tmp_path / "evil.pt",
+               pickle_protocol=pickle.HIGHEST_PROTOCOL)
+    with pytest.raises(CheckpointError, match="refused"):
+        load_checkpoint(tmp_path / "evil.pt")
+    assert not marker.exists()
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(tmp_path / "none.pt")
+
+
+def test_default_size_budget():
+    model = RealNet(ModelConfig(num_classes=18, num_redundant=3))
+    assert model.num_parameters() <= 1_000_000
