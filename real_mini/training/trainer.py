@@ -13,7 +13,8 @@ builds from its flags (``real-mini train --stage closed|open|upper ...``):
 Everything is seeded: the scan order, the augmentation and the synthesis of
 epoch e draw from ``default_rng([seed, e])``, so a run resumed after epoch e
 continues exactly as the uninterrupted run would. A checkpoint is written
-atomically after every epoch (``last.pt``) and at the end (``model.pt``).
+atomically after every epoch (``epoch_NN.pt`` and ``last.pt``, which ``--resume``
+continues from) and at the end (``model.pt``).
 """
 
 from __future__ import annotations
@@ -158,8 +159,10 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     """Run one stage; returns the path of the final checkpoint ``<out>/model.pt``."""
     out = Path(cfg.out)
     final = out / "model.pt"
-    if final.exists() and not cfg.resume:
-        raise ConfigError(f"{final} exists; choose another --out, or --resume to continue it")
+    if (final.exists() or (out / "last.pt").exists()) and not cfg.resume:
+        raise ConfigError(
+            f"{out} already holds a run; choose another --out, or --resume to continue it"
+        )
     out.mkdir(parents=True, exist_ok=True)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -217,11 +220,11 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
                    " ".join(f"{k}={v}" for k, v in line.items() if k != "epoch"))
         with open(log_path, "a") as fh:
             fh.write(json.dumps(line) + "\n")
-        save_checkpoint(last, model, split, cfg.stage, {
-            **meta, "epoch": epoch + 1, "optimizer": opt.state_dict(),
-            "scheduler": sched.state_dict() if sched is not None else {},
-            "torch_rng": torch.get_rng_state(),
-        })
+        state = {**meta, "epoch": epoch + 1, "optimizer": opt.state_dict(),
+                 "scheduler": sched.state_dict() if sched is not None else {},
+                 "torch_rng": torch.get_rng_state()}
+        save_checkpoint(out / f"epoch_{epoch + 1:02d}.pt", model, split, cfg.stage, state)
+        save_checkpoint(last, model, split, cfg.stage, state)
     save_checkpoint(final, model, split, cfg.stage, {**meta, "epoch": cfg.epochs})
     write_json_atomic(out / "train_config.json", asdict(cfg))
     return final

@@ -1,0 +1,98 @@
+"""A tiny end-to-end run of both OSeg stages and the evaluation, through the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from real_mini.cli import main
+from real_mini.data.dataset import model_labels, open_dataset
+from real_mini.data.taxonomy import KITTI_SPLIT, UNKNOWN
+from real_mini.training.trainer import TrainConfig, make_sample, train
+
+SMALL = {"widths": [8, 16], "feat_dim": 16}
+
+
+@pytest.fixture(scope="module")
+def runs(tiny_world, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    cfg = out / "small.json"
+    cfg.write_text(json.dumps({"model": SMALL, "max_scans": 2}))
+    common = ["--data", str(tiny_world), "--config", str(cfg), "--epochs", "1"]
+    assert main(["train", "--stage", "closed", "--out", str(out / "closed"), *common]) == 0
+    assert main(["train", "--stage", "open", "--out", str(out / "open"),
+                 "--init", str(out / "closed" / "model.pt"), *common]) == 0
+    return out
+
+
+def test_stages_write_checkpoints_and_logs(runs):
+    for stage in ("closed", "open"):
+        log = (runs / stage / "train_log.jsonl").read_text().splitlines()
+        assert len(log) == 1 and np.isfinite(json.loads(log[0])["loss"])
+        assert (runs / stage / "model.pt").is_file() and (runs / stage / "last.pt").is_file()
+    line = json.loads((runs / "open" / "train_log.jsonl").read_text())
+    assert {"l_ori", "l_uk", "l_syn"} <= set(line)
+
+
+def test_evaluate_writes_json_and_table(runs, tiny_world, capsys):
+    out = runs / "eval"
+    args = ["evaluate", "--data", str(tiny_world), "--closed", str(runs / "closed" / "model.pt"),
+            "--open", str(runs / "open" / "model.pt"), "--out", str(out)]
+    assert main(args) == 0
+    metrics = json.loads((out / "metrics.json").read_text())["kitti"]
+    assert set(metrics) == {"closed", "msp", "maxlogit", "mcdropout", "real"}
+    for row in metrics.values():
+        assert {"aupr", "aupr_ap", "auroc", "fpr95", "miou_old", "miou_novel", "miou"} <= set(row)
+    assert "| REAL |" in (out / "table1.md").read_text()
+    # results are never overwritten silently
+    assert main(args) == 2
+    assert "--force" in capsys.readouterr().err
+
+
+def _closed(world, out, epochs, resume=False):
+    return train(TrainConfig(stage="closed", data=str(world), out=str(out), epochs=epochs,
+                             max_scans=2, model=SMALL, resume=resume))
+
+
+def test_same_seed_same_numbers_and_resume_matches(tiny_world, tmp_path):
+    import torch
+
+    from real_mini.model.network import read_checkpoint
+
+    a = read_checkpoint(_closed(tiny_world, tmp_path / "a", 2))["state_dict"]
+    b = read_checkpoint(_closed(tiny_world, tmp_path / "b", 2))["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    # stop after epoch 1, then resume to epoch 2: the same weights as the uninterrupted run
+    import shutil
+
+    (tmp_path / "c").mkdir()
+    shutil.copy(tmp_path / "a" / "epoch_01.pt", tmp_path / "c" / "last.pt")
+    c = read_checkpoint(_closed(tiny_world, tmp_path / "c", 2, resume=True))["state_dict"]
+    assert all(torch.equal(a[k], c[k]) for k in a)
+
+
+def test_open_stage_sees_synthesized_unknowns_and_no_novel_labels(tiny_world):
+    data = open_dataset(tiny_world, "train")
+    cfg = TrainConfig(stage="open", data=str(tiny_world), out="unused", init="unused",
+                      p_syn=1.0, augment=False)
+    rng = np.random.default_rng(0)
+    seen_syn = False
+    for i in range(len(data)):
+        _, labels, syn = make_sample(data[i], KITTI_SPLIT, cfg, rng)
+        ov = model_labels(data[i], KITTI_SPLIT, "eval") == UNKNOWN
+        assert np.all(labels[ov] == -1)  # novel labels are void in training
+        assert np.all(labels[syn] == UNKNOWN)
+        seen_syn |= bool(syn.any())
+    assert seen_syn
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    assert main(["train", "--stage", "open", "--data", str(tmp_path), "--out",
+                 str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("real-mini: error:") and "--init" in err and "Traceback" not in err
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"learning_rate": 1}))
+    assert main(["train", "--stage", "closed", "--data", str(tmp_path), "--out",
+                 str(tmp_path / "o"), "--config", str(bad)]) == 2
+    assert "unknown keys ['learning_rate']" in capsys.readouterr().err
