@@ -93,6 +93,14 @@ def _evaluate(a: argparse.Namespace) -> None:
     print(result["markdown"])
 
 
+def _reproduce(a: argparse.Namespace) -> None:
+    from real_mini.experiments.reproduce import reproduce
+
+    summary = reproduce(out=a.out, mode="full" if a.full else "quick", worlds=a.worlds,
+                        data=a.data, format=a.format, device=a.device, force=a.force)
+    print(summary)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="real-mini", description=__doc__.splitlines()[0])
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -164,6 +172,19 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--device", default="cpu")
     e.add_argument("--force", action="store_true")
     e.set_defaults(func=_evaluate)
+
+    q = sub.add_parser("reproduce", help="train, evaluate and draw every experiment table")
+    q.add_argument("--out", default="results", help="output folder (runs, tables, renders)")
+    mode = q.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true", help="reduced run, minutes (default)")
+    mode.add_argument("--full", action="store_true", help="the full protocol (hours on a CPU)")
+    q.add_argument("--worlds", nargs="+", default=["kitti", "nuscenes"],
+                   choices=("kitti", "nuscenes"))
+    q.add_argument("--data", help="a real data set root instead of the synthetic world")
+    q.add_argument("--format", choices=("semantickitti", "nuscenes"))
+    q.add_argument("--device", default="cpu")
+    q.add_argument("--force", action="store_true", help="retrain runs whose config changed")
+    q.set_defaults(func=_reproduce)
     return p
 
 

@@ -66,9 +66,11 @@ class WorldConfig:
     sensor: SensorConfig
     taxonomy: str
     novel_kinds: tuple[str, ...]  # roles of the novel objects of this world
-    novel_rate: float = 0.9  # mean novel objects (or groups) per scan, per kind group
+    # kitti: probability that a scan holds novel objects (1, or 2 with p=0.3);
+    # nuscenes: probability of each novel group (barriers, cones; half of it per vehicle kind)
+    novel_rate: float = 0.7
     crossing_prob: float = 0.35
-    parked_prob: float = 0.25  # occupancy of a parking slot
+    parked_prob: float = 0.2  # occupancy of a parking slot
     moving_cars: float = 1.5  # mean moving cars per scan
     street_length: float = 85.0  # half length of the street (m); little is seen beyond
 
@@ -81,7 +83,7 @@ def world_config(world: str) -> WorldConfig:
     """Default config of a world: ``kitti`` (HDL-64E) or ``nuscenes`` (HDL-32E)."""
     if world == "kitti":
         return WorldConfig(world="kitti", sensor=HDL64E, taxonomy="semantickitti",
-                           novel_kinds=("bus", "tram", "caravan", "trailer"), novel_rate=1.0)
+                           novel_kinds=("bus", "tram", "caravan", "trailer"), novel_rate=0.7)
     if world == "nuscenes":
         return WorldConfig(world="nuscenes", sensor=HDL32E, taxonomy="nuscenes",
                            novel_kinds=("barrier", "construction", "cone", "trailer"),
@@ -121,7 +123,8 @@ def _cyl_unit(n: int, caps: bool = True):
     f = [np.stack([i, j, j + n], 1), np.stack([i, j + n, i + n], 1)]
     if caps:
         v = np.concatenate([v, [[0, 0, 0], [0, 0, 1]]])
-        f += [np.stack([np.full(n, 2 * n), j, i], 1), np.stack([np.full(n, 2 * n + 1), i + n, j + n], 1)]
+        f += [np.stack([np.full(n, 2 * n), j, i], 1),
+              np.stack([np.full(n, 2 * n + 1), i + n, j + n], 1)]
     return v, np.concatenate(f)
 
 
@@ -220,7 +223,7 @@ def _box_vehicle_template(kind: str):
         parts += _wheels((L / 2 - 2.6, -L / 2 + 3.0), W / 2 + 0.02, 0.5, 0.3)
     elif kind == "tram":
         L, W, H = 27.0, 2.65, 3.4
-        for k, x0 in enumerate((-L / 2, -L / 6, L / 6)):  # three articulated sections
+        for x0 in (-L / 2, -L / 6, L / 6):  # three articulated sections
             parts.append((*_hexa(x0 + 0.2, x0 + L / 3 - 0.2, W, 0.45, x0 + 0.2, x0 + L / 3 - 0.2,
                                  W * 0.95, H), T_BODY))
             parts.append((*_box(x0 + L / 6, 0, 2.2, L / 3 - 1.4, W + 0.02, 1.2), T_GLASS))
@@ -467,7 +470,8 @@ def _hedge(soup, rng, x0, x1, y, z, width):
         np.stack([a0, a1, a1 + m], 1), np.stack([a0, a1 + m, a0 + m], 1),
         np.stack([b0, b1, b1 + m], 1), np.stack([b0, b1 + m, b0 + m], 1),
     ])
-    ends = np.array([[0, 1, 1 + m], [0, 1 + m, m], [m - 2, m - 1, 2 * m - 1], [m - 2, 2 * m - 1, 2 * m - 2]])
+    ends = np.array([[0, 1, 1 + m], [0, 1 + m, m], [m - 2, m - 1, 2 * m - 1],
+                     [m - 2, 2 * m - 1, 2 * m - 2]])
     soup.add(np.concatenate([vtop, vbot]), np.concatenate([ft, side, ends]), "vegetation",
              rng.uniform(0.35, 0.5))
 
@@ -478,7 +482,7 @@ def _terrain(soup, rng, x0, x1, y0, y1, z, role="terrain", cell=2.0, rough=0.06)
     gx, gy = np.meshgrid(np.linspace(x0, x1, nx), np.linspace(y0, y1, ny), indexing="ij")
     gz = z + rng.normal(0, rough, gx.shape)
     v = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], 1)
-    base = 0.42 if role == "terrain" else 0.36
+    base = 0.5 if role == "terrain" else 0.4
     soup.add(v, _grid_faces(nx, ny), role, np.float32(base) + rng.uniform(-0.04, 0.06))
 
 
@@ -529,7 +533,8 @@ def _side_params(rng, style):
         park_role="parking" if rng.random() < 0.4 else "road",  # cars parked on the road edge
         curb_h=rng.uniform(0.1, 0.18), walk_w=rng.uniform(1.5, 4.5) if style != "rural"
         else rng.choice([0.0, 1.5]), green_w=float(green),
-        setback=rng.uniform(0.0, 4.0) if style == "urban" else rng.uniform(2.0, 10.0), density=dens, max_h=max_h, plaza=rng.random() < 0.02,
+        setback=rng.uniform(0.0, 4.0) if style == "urban" else rng.uniform(2.0, 10.0),
+        density=dens, max_h=max_h, plaza=rng.random() < 0.02,
     )
 
 
@@ -558,9 +563,10 @@ def _street(soup, rng, cfg, hw, sides, intervals, road_range, lanes, style, is_m
             e1 = e0 + sd.walk_w
             hc = sd.curb_h
             if sd.walk_w > 0:
-                soup.add(np.array([[a, s * e0, 0], [b, s * e0, 0], [b, s * e0, hc], [a, s * e0, hc]]),
+                curb = np.array([[a, s * e0, 0], [b, s * e0, 0], [b, s * e0, hc], [a, s * e0, hc]])
+                soup.add(curb,
                          np.array([[0, 1, 2], [0, 2, 3]]), "sidewalk", 0.4)
-                soup.quad(a, b, s * e0, s * e1, hc, "sidewalk", rng.uniform(0.35, 0.45))
+                soup.quad(a, b, s * e0, s * e1, hc, "sidewalk", rng.uniform(0.42, 0.52))
             else:
                 hc = 0.0
             e2 = e1 + sd.green_w
@@ -599,12 +605,12 @@ def _street(soup, rng, cfg, hw, sides, intervals, road_range, lanes, style, is_m
                     x = x1
             # street trees, bushes, lamps and signs along this side
             if rng.random() < (0.85 if style != "urban" else 0.55):
-                spacing = rng.uniform(6, 13)
+                spacing = rng.uniform(8, 16)
                 yt = e1 + min(sd.green_w / 2, 1.5) if sd.green_w > 0 else e1 - 0.8
                 for x in np.arange(a + rng.uniform(0, spacing), b, spacing):
                     if rng.random() < 0.85:
                         _tree(soup, rng, x + rng.normal(0, 0.5), s * yt, hc)
-            if sd.green_w > 1.5 and rng.random() < 0.5:
+            if sd.green_w > 1.5 and rng.random() < 0.4:
                 # hedge rows and shrubs right behind the sidewalk (very common in KITTI)
                 xh = a
                 while xh < b - 2:
@@ -634,7 +640,8 @@ def _street(soup, rng, cfg, hw, sides, intervals, road_range, lanes, style, is_m
                 soup.add(v, f, "sign", rng.uniform(0.75, 0.98))
             # pedestrians, parked bikes and motorcycles
             for _ in range(rng.poisson(0.012 * (b - a))):
-                soup.obj(_person_template(), rng.uniform(a, b), s * rng.uniform(e0 + 0.4, max(e1, e0 + 1.5)),
+                yp = s * rng.uniform(e0 + 0.4, max(e1, e0 + 1.5))
+                soup.obj(_person_template(), rng.uniform(a, b), yp,
                          rng.uniform(0, 2 * np.pi), "person", [rng.uniform(0.15, 0.45)],
                          scale=rng.uniform(0.88, 1.08), z=hc)
             for _ in range(rng.poisson(0.006 * (b - a))):
@@ -709,6 +716,11 @@ def _generate(config: WorldConfig, seed: int):
         m_road = soup.mark()
         _street(soup, rng, config, hw2, sides2, iv, (hw, L), lanes2, style, False)
         _street_road_only(soup, rng, hw2, (-L, -hw))
+        # sidewalk corners where the two streets meet (else the base terrain shows through)
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                soup.quad(sx * hw, sx * (edge + 0.5), sy * hw2, sy * (gap + 0.5), 0.14,
+                          "sidewalk", 0.38)
         del m_road
         rot = np.array([[0.0, -1.0], [1.0, 0.0]])
         soup.transform_since(m, rot, np.array([xc, 0.0]))
@@ -765,7 +777,7 @@ def _street_road_only(soup, rng, hw, xr):
 def _novel(soup, rng, config, hw, lane_c, occupied, sides):
     """Rare novel objects near the street, sized and built like their old look-alikes."""
     if config.world == "kitti":
-        n = min(2, rng.poisson(config.novel_rate))
+        n = 0 if rng.random() >= config.novel_rate else (2 if rng.random() < 0.3 else 1)
         for _ in range(n):
             kind = str(rng.choice(config.novel_kinds, p=[0.4, 0.15, 0.25, 0.2]))
             x = rng.choice([-1, 1]) * rng.uniform(10, 45)

@@ -9,7 +9,7 @@ family: points are averaged into a H x W spherical image, a 4-level U-Net
 encodes it, and each point's pixel feature is fused with the point's own
 features (including its depth relative to its pixel), so points that share a
 pixel across a depth edge can still be told apart. Dropout in the bottleneck
-and before the head makes MC-Dropout usable as a baseline.
+makes MC-Dropout usable as a baseline.
 """
 
 from __future__ import annotations
@@ -57,9 +57,11 @@ class RangeUNet(nn.Module):
         )
         point_in = 6  # 5 point features + depth relative to the pixel mean
         self.point_mlp = nn.Sequential(nn.Linear(point_in, 32), nn.BatchNorm1d(32), nn.ReLU(True))
+        # no per-point dropout: drawing a mask for every point of every scan cost a
+        # quarter of the training step (profiled); the bottleneck dropout is enough
+        # for MC-Dropout.
         self.fuse = nn.Sequential(
             nn.Linear(widths[0] + 32, out_dim), nn.BatchNorm1d(out_dim), nn.ReLU(True),
-            nn.Dropout(dropout),
         )
 
     def forward(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int) -> torch.Tensor:

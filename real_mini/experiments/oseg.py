@@ -1,0 +1,241 @@
+"""The OSeg experiments of the paper on our benchmark: Tab. 1, Tab. 2, Fig. 3, Fig. 5,
+the Fig. 6 renders, and the plain vs ground-aware synthesis ablation.
+
+Every model is trained through :func:`real_mini.training.trainer.train` into
+``<out>/runs/<world>/<name>/`` and reused when a finished run with the same
+config is already there, so a second call only evaluates. Thresholds λ_th come
+from the val split; every reported number is measured on the test split.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
+from real_mini.data.formats import write_bytes_atomic, write_json_atomic
+from real_mini.data.generate import generate_world
+from real_mini.data.taxonomy import UNKNOWN, Split, get_split
+from real_mini.errors import ConfigError
+from real_mini.evaluation.evaluate import (
+    collect,
+    oseg_metrics,
+    predict_open,
+    predict_scan,
+    table1_markdown,
+)
+from real_mini.evaluation.metrics import pick_threshold
+from real_mini.model.network import load_checkpoint
+from real_mini.rendering.figures import save_png
+from real_mini.rendering.plots import pr_roc_curves, score_histograms, sweep_plot
+from real_mini.rendering.views import prediction_panels
+from real_mini.training.trainer import TrainConfig, train
+
+
+@dataclass
+class Protocol:
+    """How much data and training one world gets (quick: minutes; full: the real run)."""
+
+    sizes: dict[str, int]
+    closed_epochs: int
+    open_epochs: int
+    upper_epochs: int
+    sweeps: dict[str, list[float]] = field(default_factory=dict)
+    ablations: bool = True
+    batch_size: int = 2
+    seed: int = 0
+
+
+SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
+          "num_redundant": [1, 3, 5]}
+#: the paper's defaults (Sec. 5.2): the centre of every sweep.
+DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
+PROTOCOLS = {
+    "quick": Protocol({"train": 16, "val": 4, "test": 6}, 4, 2, 4, ablations=False),
+    "full": Protocol({"train": 60, "val": 10, "test": 16}, 16, 6, 16, sweeps=SWEEPS),
+}
+
+
+def _same_config(a: dict, b: dict) -> bool:
+    ignore = {"resume", "threads", "device"}
+    return {k: v for k, v in a.items() if k not in ignore} == \
+        {k: v for k, v in b.items() if k not in ignore}
+
+
+def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
+    """Train ``cfg`` unless a finished run of the same config exists; resume a broken one."""
+    out = Path(cfg.out)
+    saved = out / "train_config.json"
+    if (out / "model.pt").exists() and saved.exists():
+        if _same_config(json.loads(saved.read_text()), json.loads(json.dumps(asdict(cfg)))):
+            return out / "model.pt"
+        if not force:
+            raise ConfigError(f"{out} holds a run of another config; pass --force to retrain it")
+        shutil.rmtree(out)
+    elif (out / "last.pt").exists():
+        return train(dataclasses.replace(cfg, resume=True))
+    return train(cfg)
+
+
+def _row(model, split: Split, method: str, val: LidarDataset, test: LidarDataset,
+         device: str) -> tuple[dict, object]:
+    threshold = None
+    if method not in ("closed", "upper"):
+        cv = collect(model, val, split, method, device, desc=f"val {method}")
+        if (cv.target == UNKNOWN).any():
+            threshold = pick_threshold(cv.target == UNKNOWN, cv.score, "f1")
+    ct = collect(model, test, split, method, device, desc=f"test {method}")
+    return oseg_metrics(ct, split, method, threshold), ct
+
+
+def _subsample(c, n: int = 200_000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    idx = np.random.default_rng(seed).permutation(len(c.score))[:n]
+    return c.target[idx] == UNKNOWN, c.score[idx]
+
+
+def run_oseg(
+    world: str, out: str | Path, mode: str = "quick", data: str | None = None,
+    device: str = "cpu", force: bool = False, log=print,
+) -> dict:
+    """All OSeg experiments of one world; returns every number and writes tables/figures."""
+    if mode not in PROTOCOLS:
+        raise ConfigError(f"mode {mode!r} unknown; use quick or full")
+    proto = PROTOCOLS[mode]
+    out = Path(out)
+    split = get_split(world)
+    timings: dict[str, float] = {}
+    t0 = time.time()
+    root = Path(data) if data else generate_world(world, out / "worlds" / world, proto.sizes,
+                                                  seed=proto.seed, force=force)
+    timings["data"] = time.time() - t0
+    runs = out / "runs" / world
+
+    def cfg(name: str, stage: str, epochs: int, **kw) -> TrainConfig:
+        return TrainConfig(stage=stage, data=str(root), out=str(runs / name), world=world,
+                           epochs=epochs, batch_size=proto.batch_size, seed=proto.seed,
+                           device=device, **kw)
+
+    t0 = time.time()
+    closed = train_or_reuse(cfg("closed", "closed", proto.closed_epochs), force)
+    timings["train closed"] = time.time() - t0
+    t0 = time.time()
+    upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs), force)
+    timings["train upper"] = time.time() - t0
+    open_runs: dict[str, dict] = {"real": {}}
+    if proto.ablations:
+        open_runs["lcal_only"] = {"synthesis": "none"}
+        open_runs["ground"] = {"synthesis": "ground"}
+    for param, values in proto.sweeps.items():
+        for v in values:
+            if v != DEFAULTS[param]:  # the default point is the "real" run itself
+                open_runs[f"{param}={v:g}"] = {param: int(v) if param == "num_redundant" else v}
+    t0 = time.time()
+    open_ckpts = {}
+    for name, kw in tqdm(open_runs.items(), desc=f"{world} OSeg runs", leave=False):
+        c = cfg("open-" + name.replace("=", "-"), "open", proto.open_epochs, init=str(closed),
+                **kw)
+        open_ckpts[name] = train_or_reuse(c, force)
+    timings["train open"] = time.time() - t0
+
+    t0 = time.time()
+    val, test = open_dataset(root, "val"), open_dataset(root, "test")
+    rows, collected = {}, {}
+    m_c, _ = load_checkpoint(closed, split=split, stage="closed")
+    for method in ("closed", "msp", "maxlogit", "mcdropout"):
+        rows[method], collected[method] = _row(m_c, split, method, val, test, device)
+    m_u, _ = load_checkpoint(upper, split=split, stage="upper")
+    rows["upper"], collected["upper"] = _row(m_u, split, "upper", val, test, device)
+    variants = {}
+    for name, path in open_ckpts.items():
+        model, _ = load_checkpoint(path, split=split, stage="open")
+        variants[name], c = _row(model, split, "real", val, test, device)
+        if name == "real":
+            rows["real"], collected["real"] = variants[name], c
+    for param in proto.sweeps:
+        variants[f"{param}={DEFAULTS[param]:g}"] = variants["real"]
+    timings["evaluate"] = time.time() - t0
+
+    t0 = time.time()
+    figs = out / "renders"
+    scores = {m: _subsample(collected[m]) for m in ("msp", "maxlogit", "mcdropout", "real",
+                                                    "upper")}
+    save_png(score_histograms({"msp": scores["msp"], "real": scores["real"]}),
+             figs / f"fig3_scores_{world}.png")
+    save_png(pr_roc_curves(scores), figs / f"pr_roc_{world}.png")
+    if proto.sweeps:
+        sweeps = {p: [(v, variants[f"{p}={v:g}"]) for v in vals]
+                  for p, vals in proto.sweeps.items()}
+        save_png(sweep_plot(sweeps), figs / f"fig5_sweeps_{world}.png")
+    m_o, _ = load_checkpoint(open_ckpts["real"], split=split, stage="open")
+    render_comparison(m_c, m_o, test, split, rows, figs / f"fig6_open_vs_closed_{world}.png",
+                      device)
+    timings["figures"] = time.time() - t0
+
+    result = {"world": world, "mode": mode, "data": str(root), "table1": rows,
+              "variants": variants, "timings_s": {k: round(v, 1) for k, v in timings.items()}}
+    write_json_atomic(out / f"oseg_{world}.json", result)
+    write_bytes_atomic(out / f"oseg_{world}.md", oseg_markdown(result).encode())
+    return result
+
+
+def render_comparison(m_c, m_o, test: LidarDataset, split: Split, rows: dict, path: Path,
+                      device: str = "cpu") -> Path:
+    """GT | closed-set | MSP open-set | REAL open-set on the test scan with most novel points."""
+    counts = [int((model_labels(test[i], split, "eval") == UNKNOWN).sum())
+              for i in range(len(test))]
+    scan = test[int(np.argmax(counts))]
+    gt = model_labels(scan, split, "eval")
+    msp = predict_scan(m_c, scan, "msp", split.num_old, device)
+    real = predict_scan(m_o, scan, "real", split.num_old, device)
+    th_msp = rows["msp"]["threshold"] or 0.5
+    th_real = rows["real"]["threshold"] or 0.5
+    labels = [gt, msp["pred"], predict_open(msp["pred"], msp["score"], th_msp),
+              predict_open(real["pred"], real["score"], th_real)]
+    titles = ["ground truth (novel = unknown, pink)", "closed-set M_c",
+              f"MSP open-set (λ_th={th_msp:.2f})", f"REAL open-set M_o (λ_th={th_real:.2f})"]
+    fig = prediction_panels(scan.xyz, labels, titles, split)
+    return save_png(fig, path)
+
+
+def oseg_markdown(result: dict) -> str:
+    world, rows, variants = result["world"], result["table1"], result["variants"]
+    lines = [f"### Tab. 1: open-set semantic segmentation, {world} world (test split)", "",
+             table1_markdown({world: rows}).rstrip(), "",
+             "AUPR = trapezoid area under the PR curve (the authors' evaluation); AUPR (AP) = "
+             "average precision. FPR95 = false-positive rate at 95 % TPR. The closed-set row "
+             "has no unknown score (0, as in the paper).", ""]
+    if "lcal_only" in variants:
+        lines += [f"### Tab. 2: ablation of L_cal and L_syn, {world} world", "",
+                  "| Row | L_cal | L_syn | AUPR | AUROC | mIoU_old |", "|---|---|---|---|---|---|"]
+        for i, (name, a, b) in enumerate((("closed", "✗", "✗"), ("lcal_only", "✓", "✗"),
+                                          ("real", "✓", "✓")), 1):
+            r = rows["closed"] if name == "closed" else variants[name]
+            lines.append(f"| {i} | {a} | {b} | {r['aupr']:.1f} | {r['auroc']:.1f} | "
+                         f"{r['miou_old']:.1f} |")
+        lines += ["", f"### Synthesis: plain rescale (paper) vs ground-aware, {world} world", "",
+                  "| Synthesis | AUPR | AUROC | mIoU_old |", "|---|---|---|---|"]
+        for name, label in (("real", "plain (paper)"), ("ground", "ground-aware")):
+            r = variants[name]
+            lines.append(f"| {label} | {r['aupr']:.1f} | {r['auroc']:.1f} | {r['miou_old']:.1f} |")
+        lines.append("")
+    sweep_keys = sorted({k.split("=")[0] for k in variants if "=" in k})
+    if sweep_keys:
+        lines += [f"### Fig. 5: sweeps, {world} world", "",
+                  "| Parameter | Value | AUPR | AUROC | mIoU_old |", "|---|---|---|---|---|"]
+        for p in sweep_keys:
+            for k in sorted((k for k in variants if k.startswith(p + "=")),
+                            key=lambda k: float(k.split("=")[1])):
+                r = variants[k]
+                lines.append(f"| {p} | {k.split('=')[1]} | {r['aupr']:.1f} | {r['auroc']:.1f} | "
+                             f"{r['miou_old']:.1f} |")
+        lines.append("")
+    t = result["timings_s"]
+    lines.append("Time (s): " + ", ".join(f"{k} {v}" for k, v in t.items()))
+    return "\n".join(lines) + "\n"

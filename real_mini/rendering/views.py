@@ -1,0 +1,46 @@
+"""Rendered predictions: the paper's Fig. 1 / Fig. 6 pattern (GT | closed-set | open-set),
+unknown points in pink, known classes slightly dimmed so the pink stands out."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from real_mini.data.taxonomy import IGNORE, UNKNOWN, UNKNOWN_RGB, Split
+from real_mini.rendering.camera import Camera
+from real_mini.rendering.colors import IGNORE_RGB, highlight, label_colors
+from real_mini.rendering.figures import legend_for, panels
+from real_mini.rendering.renderer import render_points
+
+
+def prediction_colors(labels: np.ndarray, split: Split, dim: float = 0.3) -> np.ndarray:
+    """Colours of model-id labels: palette per class, IGNORE grey, UNKNOWN pink."""
+    rgb = label_colors(np.where(labels == IGNORE, -1, labels), split.model_palette(), IGNORE_RGB)
+    return highlight(rgb, labels == UNKNOWN, UNKNOWN_RGB, dim=dim)
+
+
+def focus_camera(xyz: np.ndarray, mask: np.ndarray, distance: float = 24.0,
+                 elevation: float = 32.0) -> Camera:
+    """Orbit camera on the sensor's side of the masked object (or a chase view if none)."""
+    if not mask.any():
+        return Camera.chase()
+    c = xyz[mask].mean(0)
+    azimuth = math.degrees(math.atan2(-c[1], -c[0]))
+    return Camera.orbit(azimuth, elevation, distance, center=(float(c[0]), float(c[1]),
+                                                              float(c[2])))
+
+
+def prediction_panels(
+    xyz: np.ndarray, label_sets: list[np.ndarray], titles: list[str], split: Split,
+    camera: Camera | None = None, width: int = 960, height: int = 600, point_size: float = 3.0,
+):
+    """One rendered panel per label set (e.g. GT, closed-set, open-set) with a class legend."""
+    cam = camera if camera is not None else focus_camera(xyz, label_sets[0] == UNKNOWN)
+    images = [render_points(xyz, prediction_colors(lab, split), cam, width, height, point_size)
+              for lab in label_sets]
+    shown = np.unique(np.concatenate(label_sets))
+    shown = [int(i) for i in shown if i != IGNORE]
+    names = [split.model_classes[i] for i in shown]
+    rows = np.stack([prediction_colors(np.array([i]), split, dim=0.3)[0] for i in shown])
+    return panels(images, titles, legend=legend_for(names, rows))
