@@ -96,3 +96,18 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert main(["train", "--stage", "closed", "--data", str(tmp_path), "--out",
                  str(tmp_path / "o"), "--config", str(bad)]) == 2
     assert "unknown keys ['learning_rate']" in capsys.readouterr().err
+
+
+def test_finished_runs_are_reused_and_never_silently_replaced(tiny_world, tmp_path):
+    from real_mini.errors import ConfigError
+    from real_mini.experiments.oseg import train_or_reuse
+
+    cfg = TrainConfig(stage="closed", data=str(tiny_world), out=str(tmp_path / "r"), epochs=1,
+                      max_scans=1, model=SMALL)
+    path = train_or_reuse(cfg)
+    stamp = path.stat().st_mtime_ns
+    assert train_or_reuse(cfg) == path and path.stat().st_mtime_ns == stamp
+    other = TrainConfig(**{**cfg.__dict__, "lr": 0.5})
+    with pytest.raises(ConfigError, match="another config"):
+        train_or_reuse(other)
+    assert path.stat().st_mtime_ns == stamp

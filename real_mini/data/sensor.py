@@ -31,7 +31,7 @@ class SensorConfig:
     n_azimuth: int
     mount_height: float
     max_range: float
-    min_range: float = 2.5
+    min_range: float = 1.0
     range_noise: float = 0.015
     drop_rate: float = 0.02
     grazing_drop: float = 0.5  # extra drop probability at cos(incidence) -> 0
@@ -65,7 +65,7 @@ HDL32E = SensorConfig(
     n_azimuth=1084,
     mount_height=1.84,
     max_range=70.0,
-    min_range=1.5,
+    min_range=1.0,
     range_noise=0.02,
     low_beam_loss=0.0,
 )

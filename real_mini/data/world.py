@@ -670,6 +670,11 @@ def _street(soup, rng, cfg, hw, sides, intervals, road_range, lanes, style, is_m
                         x += rng.uniform(2, 8)
 
 
+def _street_road_only(soup, rng, hw, xr):
+    # the crossing's other half; the junction itself belongs to the main road
+    soup.quad(xr[0], xr[1], -hw, hw, 0.0, "road", rng.uniform(0.36, 0.46))
+
+
 def _free(occupied, lane, x0, x1):
     return all(not (lane == ln and x0 < b and x1 > a) for ln, a, b in occupied)
 
@@ -713,7 +718,6 @@ def _generate(config: WorldConfig, seed: int):
         edge = hw + max(sd.park_w + sd.walk_w for sd in sides)
         iv = [(-L, -edge), (edge, L)]
         lanes2 = [-hw2, 0.0, hw2]
-        m_road = soup.mark()
         _street(soup, rng, config, hw2, sides2, iv, (hw, L), lanes2, style, False)
         _street_road_only(soup, rng, hw2, (-L, -hw))
         # sidewalk corners where the two streets meet (else the base terrain shows through)
@@ -721,15 +725,13 @@ def _generate(config: WorldConfig, seed: int):
             for sy in (-1, 1):
                 soup.quad(sx * hw, sx * (edge + 0.5), sy * hw2, sy * (gap + 0.5), 0.14,
                           "sidewalk", 0.38)
-        del m_road
         rot = np.array([[0.0, -1.0], [1.0, 0.0]])
         soup.transform_since(m, rot, np.array([xc, 0.0]))
 
-    # moving traffic in the lanes (the ego lane keeps a gap around the sensor)
     ego_lane = int(rng.integers(n_lanes))
     # keep the ego lane free around the sensor, and neighbours out of arm's reach
     occupied = [(ego_lane, -7.0, 7.0)] + [(k, -4.0, 4.0) for k in range(n_lanes)]
-    _novel(soup, rng, config, hw, lane_c, occupied, sides)
+    _novel(soup, rng, config, hw, lane_c, occupied)
     n_moving = rng.poisson(config.moving_cars)
     for _ in range(n_moving + 12):
         if n_moving <= 0:
@@ -738,7 +740,7 @@ def _generate(config: WorldConfig, seed: int):
         x = rng.uniform(-60, 60)
         if _free(occupied, lane, x - 4, x + 4):
             occupied.append((lane, x - 4, x + 4))
-            yaw = (0.0 if lane_c[lane] < 0 or n_lanes == 2 and lane == 0 else np.pi)
+            yaw = 0.0 if lane_c[lane] < 0 else np.pi  # right-hand traffic
             _car(soup, rng, x, lane_c[lane] + rng.normal(0, 0.2), yaw + rng.normal(0, 0.02),
                  "moving_car")
             n_moving -= 1
@@ -749,12 +751,15 @@ def _generate(config: WorldConfig, seed: int):
             occupied.append((lane, x - 6, x + 6))
             soup.obj(_box_vehicle_template(str(rng.choice(["truck", "truck_long"]))), x,
                      lane_c[lane], rng.choice([0.0, np.pi]), "truck", _vehicle_refl(rng))
-    if rng.random() < 0.2:
+    if rng.random() < 0.2:  # a cyclist at the kerb edge of an outer lane
+        lane = int(rng.choice([0, n_lanes - 1]))
         x = rng.uniform(-35, 35)
-        s = rng.choice([-1, 1])
-        soup.obj(_twowheeler_template("bicyclist"), x, s * (hw - 0.7), 0.0 if s < 0 else np.pi,
-                 "bicyclist", [0.3, 0.1, 0.08, 0.8, 0.3], scale=rng.uniform(0.92, 1.05))
-
+        s = -1 if lane_c[lane] < 0 else 1
+        if _free(occupied, lane, x - 1.5, x + 1.5):
+            occupied.append((lane, x - 1.5, x + 1.5))
+            soup.obj(_twowheeler_template("bicyclist"), x, s * (hw - 0.7),
+                     0.0 if s < 0 else np.pi, "bicyclist", [0.3, 0.1, 0.08, 0.8, 0.3],
+                     scale=rng.uniform(0.92, 1.05))
 
     # sensor pose: in the ego lane, heading along the street with a little yaw
     ys = lane_c[ego_lane] + rng.normal(0, 0.3)
@@ -770,11 +775,7 @@ def _generate(config: WorldConfig, seed: int):
     return scan, ret.cast_seconds, len(f)
 
 
-def _street_road_only(soup, rng, hw, xr):
-    soup.quad(xr[0], xr[1], -hw, hw, 0.0, "road", rng.uniform(0.36, 0.46))
-
-
-def _novel(soup, rng, config, hw, lane_c, occupied, sides):
+def _novel(soup, rng, config, hw, lane_c, occupied):
     """Rare novel objects near the street, sized and built like their old look-alikes."""
     if config.world == "kitti":
         n = 0 if rng.random() >= config.novel_rate else (2 if rng.random() < 0.3 else 1)
