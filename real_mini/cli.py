@@ -101,6 +101,15 @@ def _reproduce(a: argparse.Namespace) -> None:
     print(summary)
 
 
+def _figures(a: argparse.Namespace) -> None:
+    from real_mini.experiments.figures import foundation_figures
+    from real_mini.rendering import backend
+
+    for path in foundation_figures(a.out, seed=a.seed):
+        print(f"wrote {path}")
+    print(f"renderer: {backend()}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="real-mini", description=__doc__.splitlines()[0])
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -172,6 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--device", default="cpu")
     e.add_argument("--force", action="store_true")
     e.set_defaults(func=_evaluate)
+
+    f = sub.add_parser("figures", help="regenerate the figures of renders/ (headless)")
+    f.add_argument("--out", default="renders")
+    f.add_argument("--seed", type=int, default=0)
+    f.set_defaults(func=_figures)
 
     q = sub.add_parser("reproduce", help="train, evaluate and draw every experiment table")
     q.add_argument("--out", default="results", help="output folder (runs, tables, renders)")

@@ -70,11 +70,11 @@ def panels(
     leg_h = (0.3 * math.ceil(len(legend) / leg_cols) + 0.15) if legend else 0.0
     cb_h = 0.85 if colorbar else 0.0
     fig_w = panel_width * ncols
-    fig_h = nrows * (panel_width * aspect + title_in) + leg_h + cb_h + 0.05
+    fig_h = nrows * (panel_width * aspect + title_in) + title_in + leg_h + cb_h + 0.05
     fig = Figure(figsize=(fig_w, fig_h), dpi=dpi)
     FigureCanvasAgg(fig)
     bottom = (leg_h + cb_h) / fig_h
-    gs = fig.add_gridspec(nrows, ncols, left=0.01, right=0.99, top=1 - 0.05 / fig_h,
+    gs = fig.add_gridspec(nrows, ncols, left=0.01, right=0.99, top=1 - (title_in + 0.05) / fig_h,
                           bottom=bottom, wspace=0.02, hspace=title_in / (panel_width * aspect))
     for i, (im, title) in enumerate(zip(images, titles, strict=True)):
         ax = fig.add_subplot(gs[i // ncols, i % ncols])

@@ -14,7 +14,7 @@ from real_mini.rendering.figures import legend_for, panels
 from real_mini.rendering.renderer import render_points
 
 
-def prediction_colors(labels: np.ndarray, split: Split, dim: float = 0.3) -> np.ndarray:
+def prediction_colors(labels: np.ndarray, split: Split, dim: float = 0.5) -> np.ndarray:
     """Colours of model-id labels: palette per class, IGNORE grey, UNKNOWN pink."""
     rgb = label_colors(np.where(labels == IGNORE, -1, labels), split.model_palette(), IGNORE_RGB)
     return highlight(rgb, labels == UNKNOWN, UNKNOWN_RGB, dim=dim)
@@ -42,5 +42,5 @@ def prediction_panels(
     shown = np.unique(np.concatenate(label_sets))
     shown = [int(i) for i in shown if i != IGNORE]
     names = [split.model_classes[i] for i in shown]
-    rows = np.stack([prediction_colors(np.array([i]), split, dim=0.3)[0] for i in shown])
+    rows = np.stack([prediction_colors(np.array([i]), split)[0] for i in shown])
     return panels(images, titles, legend=legend_for(names, rows))

@@ -1,0 +1,60 @@
+"""``real-mini figures``: the foundation figures of ``renders/``, headless and deterministic.
+
+* ``world_vs_real.png``: a synthetic KITTI-world scan next to a real SemanticKITTI
+  scan (when ``shared/real_scans`` is there), same camera, same palette;
+* ``worlds_birdseye.png``: both synthetic worlds from above;
+* ``cameras.png``: one scan through the three cameras (chase, bird's-eye, orbit);
+* ``remission.png``: the remission channel with its colour bar.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from real_mini.data.realism import load_real_scans
+from real_mini.data.taxonomy import NUSCENES, SEMANTIC_KITTI, Taxonomy
+from real_mini.data.world import generate_scan, world_config
+from real_mini.rendering import Camera, legend_for, panels, render_scan, save_png, scan_colors
+
+
+def _legend(taxonomy: Taxonomy, scans) -> list:
+    ids = np.unique(np.concatenate([taxonomy.lut()[s.semantic] for s in scans]))
+    ids = [int(i) for i in ids if i > 0]
+    return legend_for([taxonomy.class_names[i - 1] for i in ids], taxonomy.palette_array()[ids])
+
+
+def foundation_figures(out: str | Path = "renders", seed: int = 0) -> list[Path]:
+    out = Path(out)
+    written = []
+    kitti = generate_scan(world_config("kitti"), seed)
+    nus = generate_scan(world_config("nuscenes"), seed)
+    chase = Camera.chase()
+    real = load_real_scans()
+    scans, titles = [kitti], [f"synthetic KITTI world, seed {seed} ({len(kitti):,} points)"]
+    if real:
+        r = next((s for s in real if s.name.startswith("08")), real[0])
+        scans.append(r)
+        titles.append(f"real SemanticKITTI {r.name} ({len(r):,} points)")
+    images = [render_scan(s, SEMANTIC_KITTI, "label", chase) for s in scans]
+    fig = panels(images, titles, legend=_legend(SEMANTIC_KITTI, scans))
+    written.append(save_png(fig, out / "world_vs_real.png"))
+
+    bev = [render_scan(kitti, SEMANTIC_KITTI, "label", Camera.birdseye(kitti.xyz), point_size=2),
+           render_scan(nus, NUSCENES, "label", Camera.birdseye(nus.xyz), point_size=3)]
+    fig = panels(bev, ["KITTI-like world, HDL-64E-like sensor",
+                       "nuScenes-like world, HDL-32E-like sensor"],
+                 legend=_legend(SEMANTIC_KITTI, [kitti]) + _legend(NUSCENES, [nus]))
+    written.append(save_png(fig, out / "worlds_birdseye.png"))
+
+    cams = [("chase view", chase), ("bird's-eye view", Camera.birdseye(kitti.xyz)),
+            ("orbit: azimuth 135°, elevation 30°", Camera.orbit(135, 30, 35))]
+    imgs = [render_scan(kitti, SEMANTIC_KITTI, "label", cam) for _, cam in cams]
+    fig = panels(imgs, [c[0] for c in cams], legend=_legend(SEMANTIC_KITTI, [kitti]))
+    written.append(save_png(fig, out / "cameras.png"))
+    img = render_scan(kitti, SEMANTIC_KITTI, "remission", chase)
+    fig = panels([img], ["remission channel (material x incidence angle)"],
+                 colorbar=scan_colors(kitti, SEMANTIC_KITTI, "remission")[1])
+    written.append(save_png(fig, out / "remission.png"))
+    return written
