@@ -110,6 +110,15 @@ def _figures(a: argparse.Namespace) -> None:
     print(f"renderer: {backend()}")
 
 
+def _bench(a: argparse.Namespace) -> None:
+    from real_mini.benchmarks import run_benchmarks
+
+    r = run_benchmarks(out=a.out, quick=a.quick, plot=a.plot or None,
+                       only=tuple(a.only) if a.only else None)
+    print(r["markdown"])
+    print(f"wrote {Path(a.out) / 'bench.json'} and {Path(a.out) / 'bench.md'}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="real-mini", description=__doc__.splitlines()[0])
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -148,12 +157,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--force", action="store_true")
     r.set_defaults(func=_render)
 
-    t = sub.add_parser("train", help="train one stage: closed | open | upper")
-    t.add_argument("--stage", required=True, choices=("closed", "open", "upper"))
+    t = sub.add_parser("train", help="train one stage: closed | open | upper | incremental")
+    t.add_argument("--stage", required=True, choices=("closed", "open", "upper", "incremental"))
     t.add_argument("--data", required=True, help="world or data set root")
     t.add_argument("--out", required=True, help="run folder for checkpoints")
     t.add_argument("--world", choices=("kitti", "nuscenes"), help="class split (default kitti)")
-    t.add_argument("--init", help="checkpoint to start from (M_c for --stage open)")
+    t.add_argument("--init", help="checkpoint to start from (M_c for open, M_o for incremental)")
     t.add_argument("--config", help="JSON file of TrainConfig fields; flags override it")
     t.add_argument("--epochs", type=int)
     t.add_argument("--lr", type=float)
@@ -168,6 +177,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--device")
     t.add_argument("--threads", type=int)
     t.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
+    t.add_argument("--step", type=int, help="incremental: novel classes known after the step")
+    t.add_argument("--method", choices=("real", "finetune", "feature", "lwf"),
+                   help="incremental: REAL (pseudo labels) or a baseline")
+    t.add_argument("--pseudo-threshold", dest="pseudo_threshold", type=float,
+                   help="incremental: keep pseudo labels with confidence >= this")
+    t.add_argument("--lwf-temperature", dest="lwf_temperature", type=float)
+    t.add_argument("--lwf-weight", dest="lwf_weight", type=float)
     t.set_defaults(func=_train)
 
     e = sub.add_parser("evaluate", help="Tab. 1 metrics of checkpoints: JSON + Markdown")
@@ -199,6 +215,15 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--device", default="cpu")
     q.add_argument("--force", action="store_true", help="retrain runs whose config changed")
     q.set_defaults(func=_reproduce)
+
+    b = sub.add_parser("bench", help="measure speed and memory against the budgets")
+    b.add_argument("--out", default="benchmarks/results", help="folder for bench.json / .md")
+    b.add_argument("--quick", action="store_true", help="fewer repeats (about two minutes)")
+    b.add_argument("--plot", default="renders/bench_scaling.png",
+                   help="scaling plot PNG ('' for none)")
+    b.add_argument("--only", nargs="+",
+                   choices=("synthesis", "generation", "model", "render", "scaling"))
+    b.set_defaults(func=_bench)
     return p
 
 

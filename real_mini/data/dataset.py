@@ -37,8 +37,13 @@ KITTI_SPLITS = {
 STAGES = ("closed", "open", "incremental", "upper", "eval")
 
 
-def stage_lut(split: Split, stage: str, step: int = 0) -> np.ndarray:
-    """Training id -> model id for a stage (see the module docstring)."""
+def stage_lut(split: Split, stage: str, step: int = 0, known: int | None = None) -> np.ndarray:
+    """Training id -> model id for a stage (see the module docstring).
+
+    For ``incremental``, ``step`` is the number of novel classes known AFTER the
+    step and ``known`` the number known before it (default ``step - 1``: one
+    class per step); the classes ``novel[known:step]`` are labelled.
+    """
     if stage in ("closed", "open"):
         return split.to_model_lut(known_novel=0, novel_as="ignore")
     if stage == "upper":
@@ -46,21 +51,26 @@ def stage_lut(split: Split, stage: str, step: int = 0) -> np.ndarray:
     if stage == "incremental":
         if not 1 <= step <= len(split.novel):
             raise ConfigError(f"incremental step must be in 1..{len(split.novel)}, got {step}")
+        known = step - 1 if known is None else known
+        if not 0 <= known < step:
+            raise ConfigError(f"an incremental step must add classes: known={known}, step={step}")
         full = split.to_model_lut(known_novel=step, novel_as="ignore")
-        new_id = split.num_old + step
-        return np.where(full == new_id, new_id, IGNORE)
+        new = full > split.num_old + known
+        return np.where(new, full, IGNORE)
     if stage == "eval":
         return split.to_model_lut(known_novel=step, novel_as="unknown")
     raise ConfigError(f"unknown stage {stage!r}; use one of {', '.join(STAGES)}")
 
 
-def model_labels(scan: Scan, split: Split, stage: str, step: int = 0) -> np.ndarray:
+def model_labels(
+    scan: Scan, split: Split, stage: str, step: int = 0, known: int | None = None
+) -> np.ndarray:
     """(N,) int64 model-space labels of ``scan`` for ``stage``; unlabelled -> IGNORE."""
     if scan.semantic is None:
         return np.full(len(scan), IGNORE, dtype=np.int64)
     train = split.taxonomy.lut()[scan.semantic]
     train = np.where(train < 0, 0, train)
-    return stage_lut(split, stage, step)[train]
+    return stage_lut(split, stage, step, known)[train]
 
 
 @dataclass
@@ -101,12 +111,27 @@ def read_index(root: Path) -> dict | None:
     if not path.is_file():
         return None
     try:
-        index = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
+        index = json.loads(path.read_bytes().decode("utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise FormatError(f"{path}: not valid JSON ({e}); regenerate the world") from e
-    for key in ("format", "splits", "scans"):
+    if not isinstance(index, dict):
+        raise FormatError(f"{path}: not a real-mini index (a JSON object); regenerate the world")
+    for key, kind in (("format", str), ("splits", dict), ("scans", dict)):
         if key not in index:
             raise FormatError(f"{path}: missing field {key!r}; regenerate the world")
+        if not isinstance(index[key], kind):
+            raise FormatError(f"{path}: field {key!r} must be a JSON {kind.__name__} "
+                              f"({'string' if kind is str else 'object'}); regenerate the world")
+    for split, names in index["splits"].items():
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise FormatError(f"{path}: splits.{split} must be a list of scan names; "
+                              "regenerate the world")
+        missing = [n for n in names if not isinstance(index["scans"].get(n), dict)
+                   or not isinstance(index["scans"][n].get("lidar"), str)
+                   or not all(isinstance(v, str) for v in index["scans"][n].values())]
+        if missing:
+            raise FormatError(f"{path}: split {split!r} names scans without a valid entry in "
+                              f"'scans' (a 'lidar' path): {missing[:3]}; regenerate the world")
     return index
 
 

@@ -177,3 +177,35 @@ def table1_markdown(results: dict[str, dict[str, dict]]) -> str:
                           f"{r['fpr95']:.1f}", f"{r['miou_old']:.1f}"]
         lines.append(f"| {names[method]} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def il_metrics(
+    model: RealNet, data: LidarDataset, split: Split, step: int, device: str = "cpu",
+    max_scans: int | None = None,
+) -> dict:
+    """Closed-set IL metrics after ``step`` novel classes are known (Eq. 14, Tab. 3-5).
+
+    Points of the novel classes not learned yet are left out (they can only be
+    'unknown', which the closed-set prediction does not have). A model that
+    never learned a novel class (M_c) scores 0 IoU on it, as in the paper.
+    """
+    k = 1 + split.num_old + step
+    conf = np.zeros((k, k), dtype=np.int64)
+    n = len(data) if max_scans is None else min(max_scans, len(data))
+    for i in tqdm(range(n), desc=f"eval IL step {step}", leave=False):
+        scan = data[i]
+        target = model_labels(scan, split, "eval", step=step)
+        out, _, _ = forward_scan(model.eval(), scan, device)
+        pred = (model.logits_closed(out).argmax(1) + 1).cpu().numpy()
+        pred = np.minimum(pred, k - 1)  # an upper-bound model may know more classes
+        conf += confusion_matrix(np.where(target == UNKNOWN, IGNORE, target), pred, k)
+    old = list(range(1, 1 + split.num_old))
+    novel = list(range(1 + split.num_old, k))
+    iou = iou_per_class(conf)
+    return {
+        "miou_old": 100 * miou(conf, old),
+        "miou_novel": 100 * miou(conf, novel),
+        "miou": 100 * miou(conf, old + novel),
+        "iou": {split.model_classes[c]: (None if np.isnan(iou[c]) else round(100 * iou[c], 2))
+                for c in old + novel},
+    }

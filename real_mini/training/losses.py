@@ -1,5 +1,11 @@
 """Losses of REAL (paper Sec. 4.2-4.3), on logits in model-id order (Eq. 2 / Eq. 3).
 
+Class weights: street scans are dominated by road, building and vegetation,
+so like Cylinder3D's training the cross-entropy terms take per-class weights
+(:func:`class_weights`: inverse square root of the class frequency); without
+them the small classes (person, pole, bicycle) were never predicted (measured:
+IoU 0 on the KITTI world after 16 epochs).
+
 ``logits`` is (N, 1 + C [+ n]): column 0 is the unknown class. ``target``
 holds model ids; :data:`IGNORE` points contribute nothing.
 """
@@ -21,21 +27,24 @@ def synthesis_loss(logits: torch.Tensor, syn_mask: torch.Tensor) -> torch.Tensor
 
 
 def calibration_loss(
-    logits: torch.Tensor, target: torch.Tensor, lambda_cal: float = 0.1
+    logits: torch.Tensor, target: torch.Tensor, lambda_cal: float = 0.1,
+    weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Eq. 5-7: L_cal = CE(M(P_nm), Y_nm) + λ_cal · CE(M(P_nm) \\ Y_nm, 0).
 
     The second term removes the ground-truth logit (set to -inf, as the
     reference code's -1e9) and asks the unknown to win among the rest, so the
     unknown ends up second (Sec. 4.2). Only points with a known label (not
-    void, not synthesized/unknown) take part. Returns (L_cal, L_ori, L_uk).
+    void, not synthesized/unknown) take part. ``weight`` (per model id) are
+    class weights of the L_ori term, as in the closed-set training; the L_uk
+    term always targets the unknown and stays unweighted. Returns (L_cal, L_ori, L_uk).
     """
     known = (target != IGNORE) & (target != UNKNOWN)
     if not known.any():
         zero = logits.sum() * 0.0
         return zero, zero, zero
     lg, tg = logits[known], target[known]
-    l_ori = F.cross_entropy(lg, tg)
+    l_ori = F.cross_entropy(lg, tg, weight=None if weight is None else weight[: lg.shape[1]])
     removed = lg.scatter(1, tg[:, None], float("-inf"))
     l_uk = F.cross_entropy(removed, torch.full_like(tg, UNKNOWN))
     return l_ori + lambda_cal * l_uk, l_ori, l_uk
@@ -47,13 +56,14 @@ def oseg_loss(
     syn_mask: torch.Tensor,
     lambda_cal: float = 0.1,
     lambda_syn: float = 1.0,
+    weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Eq. 8 (and Eq. 13 for IL with pseudo labels): L = L_cal + λ_syn · L_syn.
 
     Synthesized points are left out of L_cal (their target is already
     UNKNOWN, which :func:`calibration_loss` skips).
     """
-    l_cal, l_ori, l_uk = calibration_loss(logits, target, lambda_cal)
+    l_cal, l_ori, l_uk = calibration_loss(logits, target, lambda_cal, weight)
     l_syn = synthesis_loss(logits, syn_mask)
     total = l_cal + lambda_syn * l_syn
     parts = {"loss": total.item(), "l_ori": l_ori.item(), "l_uk": l_uk.item(),
@@ -61,11 +71,35 @@ def oseg_loss(
     return total, parts
 
 
-def closed_loss(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, dict]:
-    """Cross-entropy of a closed-set model; ``logits`` are (N, C) for model ids 1..C."""
+def closed_loss(
+    logits: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None
+) -> tuple[torch.Tensor, dict]:
+    """Cross-entropy of a closed-set model; ``logits`` are (N, C) for model ids 1..C.
+
+    ``weight`` is indexed by model id (entry 0, the unknown, is unused here).
+    """
     t = torch.where(target == IGNORE, target, target - 1)
     valid = t >= 0
     if not valid.any():
         return logits.sum() * 0.0, {"loss": 0.0}
-    loss = F.cross_entropy(logits[valid], t[valid])
+    w = None if weight is None else weight[1 : 1 + logits.shape[1]]
+    loss = F.cross_entropy(logits[valid], t[valid], weight=w)
     return loss, {"loss": loss.item()}
+
+
+def class_weights(labels: list, num_ids: int, power: float = 0.5) -> torch.Tensor:
+    """Per model id: (frequency / max frequency) ** -power, 1 for absent ids, capped at 50.
+
+    ``labels`` are arrays of model ids (IGNORE skipped); ``num_ids`` = 1 + C + n.
+    """
+    import numpy as np
+
+    counts = np.zeros(num_ids, np.float64)
+    for lab in labels:
+        lab = np.asarray(lab)
+        counts += np.bincount(lab[lab >= 0], minlength=num_ids)[:num_ids]
+    w = np.ones(num_ids)
+    present = counts > 0
+    if present.any():
+        w[present] = np.minimum((counts[present] / counts.max()) ** -power, 50.0)
+    return torch.tensor(w, dtype=torch.float32)

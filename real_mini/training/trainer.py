@@ -8,7 +8,11 @@ builds from its flags (``real-mini train --stage closed|open|upper ...``):
   classifiers are added (random init) and the WHOLE network is fine-tuned with
   L = L_cal + λ_syn L_syn (Eq. 8) on scans with synthesized unknowns (Sec. 4.2),
   as the reference code does (Adam 1e-3, all layers);
-* ``upper``: a closed-set model trained with the novel labels too (Tab. 1).
+* ``upper``: a closed-set model trained with the novel labels too (Tab. 1);
+* ``incremental``: M_o -> M_i (Sec. 4.3). ``step`` novel classes are known
+  afterwards; the RCs of the new classes are promoted (Eq. 3) and trained with
+  pseudo labels + Eq. 13 (``method="real"``) or a baseline (``finetune``,
+  ``feature``, ``lwf``; see :mod:`real_mini.training.incremental`).
 
 Everything is seeded: the scan order, the augmentation and the synthesis of
 epoch e draw from ``default_rng([seed, e])``, so a run resumed after epoch e
@@ -22,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -43,10 +48,16 @@ from real_mini.model.network import (
     read_checkpoint,
     save_checkpoint,
 )
-from real_mini.training.losses import closed_loss, oseg_loss
+from real_mini.training.incremental import (
+    IL_METHODS,
+    freeze_for_feature_extraction,
+    lwf_loss,
+    pseudo_labels,
+)
+from real_mini.training.losses import class_weights, closed_loss, oseg_loss
 from real_mini.training.synthesis import synthesize_unknowns
 
-STAGES = ("closed", "open", "upper")
+STAGES = ("closed", "open", "upper", "incremental")
 
 
 @dataclass
@@ -66,11 +77,18 @@ class TrainConfig:
     p_syn: float = 0.5
     synthesis: str = "plain"  # plain | ground | none
     min_points: int = 20
+    class_weight_power: float = 0.5  # CE class weights = freq^-power (0: unweighted)
     augment: bool = True
     seed: int = 0
     device: str = "cpu"
     threads: int | None = None
     resume: bool = False
+    # incremental learning (Sec. 4.3)
+    step: int = 1  # novel classes known after this step (the init model knows fewer)
+    method: str = "real"  # real | finetune | feature | lwf
+    pseudo_threshold: float | None = None  # min confidence of a pseudo label (None: keep all)
+    lwf_temperature: float = 2.0
+    lwf_weight: float = 1.0
     model: dict = field(default_factory=dict)  # ModelConfig overrides (e.g. widths)
 
     def __post_init__(self) -> None:
@@ -78,6 +96,10 @@ class TrainConfig:
             raise ConfigError(f"stage {self.stage!r} unknown; use one of {', '.join(STAGES)}")
         if self.stage == "open" and not self.init:
             raise ConfigError("--stage open needs --init CHECKPOINT of a closed-set model")
+        if self.stage == "incremental" and not self.init:
+            raise ConfigError("--stage incremental needs --init CHECKPOINT of an open-set model")
+        if self.method not in IL_METHODS:
+            raise ConfigError(f"method {self.method!r} unknown; use one of {', '.join(IL_METHODS)}")
         if self.epochs < 1 or self.batch_size < 1:
             raise ConfigError("epochs and batch_size must be >= 1")
         if self.synthesis not in ("plain", "ground", "none"):
@@ -89,6 +111,21 @@ class TrainConfig:
         unknown = sorted(set(d) - set(names))
         if unknown:
             raise ConfigError(f"train config has unknown keys {unknown}; known: {sorted(names)}")
+        # JSON gives any type: check each field against its annotation before using it
+        kinds = {"str": (str, os.PathLike), "int": (int,), "float": (int, float), "bool": (bool,),
+                 "dict": (dict,)}
+        for key, value in d.items():
+            parts = [t.strip() for t in str(names[key].type).split("|")]
+            if value is None and "None" in parts:
+                continue
+            allowed = tuple(k for t in parts if t in kinds for k in kinds[t])
+            if not allowed:
+                continue
+            bad_bool = isinstance(value, bool) and bool not in allowed
+            if bad_bool or not isinstance(value, allowed):
+                want = " or ".join("null" if t == "None" else t for t in parts)
+                raise ConfigError(f"train config field {key!r} must be {want}, got "
+                                  f"{type(value).__name__} {value!r}")
         return cls(**d)
 
 
@@ -98,23 +135,41 @@ def _split_for(cfg: TrainConfig) -> Split:
     return get_split(cfg.world)
 
 
-def build_model(cfg: TrainConfig, split: Split, data_format: str) -> tuple[RealNet, dict]:
-    """The stage's model and, for fine-tuning stages, the payload it starts from."""
+def build_model(
+    cfg: TrainConfig, split: Split, data_format: str
+) -> tuple[RealNet, RealNet | None]:
+    """The stage's model and, for incremental learning, the frozen previous model."""
     geometry = SENSOR_GEOMETRY["kitti" if data_format == "semantickitti" else data_format]
     base = dict(geometry, **cfg.model)
     if cfg.stage == "closed":
-        return RealNet(ModelConfig(num_classes=split.num_old, num_redundant=0, **base)), {}
+        return RealNet(ModelConfig(num_classes=split.num_old, num_redundant=0, **base)), None
     if cfg.stage == "upper":
         n = split.num_old + len(split.novel)
-        return RealNet(ModelConfig(num_classes=n, num_redundant=0, **base)), {}
-    closed, payload = load_checkpoint(cfg.init, split=split, stage="closed")
-    config = dataclasses.replace(closed.config, num_redundant=cfg.num_redundant)
-    model = RealNet(config)
-    # M_c -> M_o: every weight of M_c is kept; only the RC head is new (Sec. 4.1).
-    state = model.state_dict()
-    state.update(closed.state_dict())
-    load_weights(model, state, str(cfg.init))
-    return model, payload
+        return RealNet(ModelConfig(num_classes=n, num_redundant=0, **base)), None
+    if cfg.stage == "open":
+        closed, _ = load_checkpoint(cfg.init, split=split, stage="closed")
+        model = RealNet(dataclasses.replace(closed.config, num_redundant=cfg.num_redundant))
+        # M_c -> M_o: every weight of M_c is kept; only the RC head is new (Sec. 4.1).
+        state = model.state_dict()
+        state.update(closed.state_dict())
+        load_weights(model, state, str(cfg.init))
+        return model, None
+    # incremental: M_o (or M_i of the previous step) -> M_i, RCs promoted (Eq. 3)
+    teacher, payload = load_checkpoint(cfg.init, split=split)
+    if payload["stage"] not in ("open", "incremental"):
+        raise ConfigError(f"{cfg.init}: incremental learning starts from an open-set model, "
+                          f"not a {payload['stage']!r} one")
+    known = teacher.config.num_promoted
+    if not known < cfg.step <= len(split.novel):
+        raise ConfigError(f"--step {cfg.step}: {cfg.init} already knows {known} novel classes; "
+                          f"choose a step in {known + 1}..{len(split.novel)}")
+    model = RealNet(dataclasses.replace(teacher.config))
+    load_weights(model, teacher.state_dict(), str(cfg.init))
+    model.promote(cfg.step)
+    teacher.eval()
+    for p in teacher.parameters():
+        p.requires_grad_(False)
+    return model, teacher
 
 
 def augment(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -128,14 +183,22 @@ def augment(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def make_sample(
-    scan, split: Split, cfg: TrainConfig, rng: np.random.Generator
+    scan, split: Split, cfg: TrainConfig, rng: np.random.Generator,
+    labels: np.ndarray | None = None, known: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(points, model labels, synthesized mask) of one training scan."""
-    stage = "upper" if cfg.stage == "upper" else "closed"
-    labels = model_labels(scan, split, stage)
+    """(points, model labels, synthesized mask) of one training scan.
+
+    ``labels`` overrides the stage's labels (the pseudo labels of REAL's IL).
+    """
+    if labels is None:
+        if cfg.stage == "incremental":
+            labels = model_labels(scan, split, "incremental", step=cfg.step, known=known)
+        else:
+            labels = model_labels(scan, split, "upper" if cfg.stage == "upper" else "closed")
     points = scan.points
     syn = np.zeros(len(labels), bool)
-    if cfg.stage == "open" and cfg.synthesis != "none" and scan.instance is not None:
+    synthesize = cfg.stage == "open" or (cfg.stage == "incremental" and cfg.method == "real")
+    if synthesize and cfg.synthesis != "none" and scan.instance is not None:
         res = synthesize_unknowns(
             points, labels, scan.instance, split.model_ids(split.k_syn), rng,
             p_syn=cfg.p_syn, min_points=cfg.min_points, mode=cfg.synthesis,
@@ -155,6 +218,38 @@ def collate(samples: list[tuple[np.ndarray, ...]]) -> tuple[torch.Tensor, ...]:
     return points, labels, syn, batch
 
 
+def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h, points,
+               batch, labels, syn, batch_size: int, weight: torch.Tensor | None = None
+               ) -> tuple[torch.Tensor, dict]:
+    """The loss of each stage and IL method (Eq. 8 / Eq. 13, CE, or CE + distillation)."""
+    if cfg.stage == "open" or (cfg.stage == "incremental" and cfg.method == "real"):
+        return oseg_loss(model.logits_open(out_h), labels, syn, cfg.lambda_cal, cfg.lambda_syn,
+                         weight)
+    closed = model.logits_closed(out_h)
+    loss, parts = closed_loss(closed, labels, weight)
+    if cfg.stage == "incremental" and cfg.method == "lwf":
+        with torch.no_grad():
+            old = teacher.logits_closed(teacher(points, batch, batch_size))
+        kd = lwf_loss(closed[:, : old.shape[1]], old, cfg.lwf_temperature)
+        loss = loss + cfg.lwf_weight * kd
+        parts = {"loss": loss.item(), "ce": parts["loss"], "kd": kd.item()}
+    return loss, parts
+
+
+def pseudo_label_quality(scans, labels: list[np.ndarray], split: Split, step: int) -> dict:
+    """How much of each scan the pseudo labels cover, and how often they are right."""
+    covered = correct = total = 0
+    for scan, lab in zip(scans, labels, strict=True):
+        truth = model_labels(scan, split, "eval", step=step)
+        valid = truth > 0
+        total += int(valid.sum())
+        has = valid & (lab != -1)
+        covered += int(has.sum())
+        correct += int((lab[has] == truth[has]).sum())
+    return {"coverage": round(covered / max(total, 1), 4),
+            "accuracy": round(correct / max(covered, 1), 4)}
+
+
 def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     """Run one stage; returns the path of the final checkpoint ``<out>/model.pt``."""
     out = Path(cfg.out)
@@ -170,11 +265,36 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     split = _split_for(cfg)
     data = dataset if dataset is not None else open_dataset(cfg.data, "train")
     n_scans = len(data) if cfg.max_scans is None else min(cfg.max_scans, len(data))
-    model, _ = build_model(cfg, split, data.format)
+    model, teacher = build_model(cfg, split, data.format)
     model.to(cfg.device)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    known = teacher.config.num_promoted if teacher is not None else 0
+    params = list(model.parameters())
+    if cfg.stage == "incremental" and cfg.method == "feature":
+        params = freeze_for_feature_extraction(model, list(range(known, cfg.step)))
+    opt = torch.optim.Adam(params, lr=cfg.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs) if (
-        cfg.stage != "open") else None
+        cfg.stage in ("closed", "upper")) else None
+    cached_labels: dict[int, np.ndarray] = {}
+    meta_extra: dict = {}
+    if cfg.stage == "incremental" and cfg.method == "real":
+        teacher.to(cfg.device)
+        for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
+            cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
+                                             cfg.pseudo_threshold, cfg.device)
+        meta_extra["pseudo_label_quality"] = pseudo_label_quality(
+            [data[i] for i in range(n_scans)], [cached_labels[i] for i in range(n_scans)],
+            split, cfg.step)
+        tqdm.write(f"[incremental] pseudo labels: {meta_extra['pseudo_label_quality']}")
+    weight = None
+    if cfg.class_weight_power > 0:
+        num_ids = 1 + split.num_old + (len(split.novel) if cfg.stage == "upper" else 0) + (
+            cfg.step if cfg.stage == "incremental" else 0)
+        labels_all = [cached_labels[i] if i in cached_labels else
+                      make_sample(data[i], split, dataclasses.replace(cfg, augment=False,
+                                                                      synthesis="none"),
+                                  np.random.default_rng(0), known=known)[1]
+                      for i in range(n_scans)]
+        weight = class_weights(labels_all, num_ids, cfg.class_weight_power).to(cfg.device)
     start = 0
     last = out / "last.pt"
     if cfg.resume and last.exists():
@@ -186,25 +306,26 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         start = int(payload["epoch"])
         torch.set_rng_state(payload["torch_rng"])
     log_path = out / "train_log.jsonl"
-    meta = {"train_config": asdict(cfg), "num_parameters": model.num_parameters()}
+    meta = {"train_config": asdict(cfg), "num_parameters": model.num_parameters(),
+            **meta_extra}
     for epoch in range(start, cfg.epochs):
         rng = np.random.default_rng([cfg.seed, epoch])
         order = rng.permutation(n_scans)
         model.train()
+        if cfg.stage == "incremental" and cfg.method == "feature":
+            model.backbone.eval()  # frozen f: batch-norm statistics stay those of M_o
         sums: dict[str, float] = {}
         t0 = time.time()
         batches = [order[i : i + cfg.batch_size] for i in range(0, n_scans, cfg.batch_size)]
         bar = tqdm(batches, desc=f"{cfg.stage} {epoch + 1}/{cfg.epochs}", leave=False)
         for idx in bar:
-            points, labels, syn, batch = collate([make_sample(data[int(i)], split, cfg, rng)
-                                                  for i in idx])
-            points, labels = points.to(cfg.device), labels.to(cfg.device)
-            out_h = model(points, batch.to(cfg.device), len(idx))
-            if cfg.stage == "open":
-                loss, parts = oseg_loss(model.logits_open(out_h), labels, syn.to(cfg.device),
-                                        cfg.lambda_cal, cfg.lambda_syn)
-            else:
-                loss, parts = closed_loss(model.logits_closed(out_h), labels)
+            points, labels, syn, batch = collate([
+                make_sample(data[int(i)], split, cfg, rng, cached_labels.get(int(i)), known)
+                for i in idx])
+            points, labels, batch = (t.to(cfg.device) for t in (points, labels, batch))
+            out_h = model(points, batch, len(idx))
+            loss, parts = stage_loss(cfg, model, teacher, out_h, points, batch, labels,
+                                     syn.to(cfg.device), len(idx), weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -238,6 +359,11 @@ def train_closed(**kwargs) -> Path:
 def train_open(**kwargs) -> Path:
     """M_c -> M_o with L_cal + λ_syn L_syn (Eq. 8): ``train_open(init=M_c path, ...)``."""
     return train(TrainConfig(stage="open", **kwargs))
+
+
+def train_incremental(**kwargs) -> Path:
+    """M_o -> M_i (Sec. 4.3): ``train_incremental(init=M_o path, step=1, method='real')``."""
+    return train(TrainConfig(stage="incremental", **kwargs))
 
 
 def train_upper(**kwargs) -> Path:

@@ -1,0 +1,103 @@
+"""Incremental learning M_o -> M_i (paper Sec. 4.3): pseudo labels and the IL baselines.
+
+In an incremental step only the newly introduced classes are labelled. REAL
+keeps the old classes alive with **pseudo labels** (Eq. 11-12): the previous
+model's prediction on every point the annotation leaves void, merged with the
+ground truth of the new classes (which always wins). The merged labels then
+drive the same losses as OSeg (Eq. 13: L_cal + λ_syn L_syn), so M_i stays
+open-set.
+
+Decisions (DESIGN.md Sec. 3):
+
+* pseudo labels are the argmax of the previous model's open-set logits
+  (Eq. 2 / 3), as in the reference code; points it calls *unknown* get no
+  label (they may belong to a class introduced later). An optional confidence
+  threshold (max softmax probability) drops unsure pseudo labels; the
+  reference code has none, and the experiments measure both;
+* points that are void in the data set's own annotation stay void;
+* the baselines the reference code lacks: **Finetune** (only the new labels,
+  whole network: it forgets), **Feature extraction** (frozen f and old
+  classifiers, only the promoted RC learns), **LwF** (new labels + knowledge
+  distillation of the previous model's closed-set outputs, temperature T and
+  weight λ_lwf, Li & Hoiem 2017).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from real_mini.data.dataset import model_labels
+from real_mini.data.scan import Scan
+from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
+from real_mini.model.network import RealNet
+
+IL_METHODS = ("real", "finetune", "feature", "lwf")
+
+
+def merge_pseudo_labels(
+    given: np.ndarray, predicted: np.ndarray, confidence: np.ndarray, void: np.ndarray,
+    threshold: float | None = None,
+) -> np.ndarray:
+    """Eq. 11: Y_nm = pY_old ∪ Y_nv, in model ids.
+
+    ``given`` holds the new classes' ground truth (IGNORE elsewhere),
+    ``predicted`` / ``confidence`` the previous model's argmax and its
+    probability, ``void`` the points the data set itself leaves unlabelled.
+    """
+    pseudo = np.where(predicted == UNKNOWN, IGNORE, predicted)
+    if threshold is not None:
+        pseudo = np.where(confidence >= threshold, pseudo, IGNORE)
+    merged = np.where(given != IGNORE, given, pseudo)
+    return np.where(void, IGNORE, merged).astype(np.int64)
+
+
+def void_mask(scan: Scan, split: Split) -> np.ndarray:
+    """Points whose annotation is 'unlabelled' in the data set (training id 0)."""
+    if scan.semantic is None:
+        return np.ones(len(scan), bool)
+    return split.taxonomy.lut()[scan.semantic] <= 0
+
+
+@torch.no_grad()
+def pseudo_labels(
+    teacher: RealNet, scan: Scan, split: Split, step: int, known: int,
+    threshold: float | None = None, device: str = "cpu",
+) -> np.ndarray:
+    """Eq. 11-12 for one scan: previous model's labels + the new classes' GT."""
+    teacher.eval()
+    points = torch.from_numpy(np.ascontiguousarray(scan.points, dtype=np.float32)).to(device)
+    batch = torch.zeros(len(points), dtype=torch.long, device=device)
+    prob = F.softmax(teacher.logits_open(teacher(points, batch, 1)), 1)
+    conf, pred = prob.max(1)
+    given = model_labels(scan, split, "incremental", step=step, known=known)
+    return merge_pseudo_labels(given, pred.cpu().numpy(), conf.cpu().numpy(),
+                               void_mask(scan, split), threshold)
+
+
+def lwf_loss(
+    student_old: torch.Tensor, teacher_old: torch.Tensor, temperature: float = 2.0
+) -> torch.Tensor:
+    """Knowledge distillation of LwF: T² · KL(softmax(teacher/T) || softmax(student/T))."""
+    t = temperature
+    return F.kl_div(F.log_softmax(student_old / t, 1), F.log_softmax(teacher_old / t, 1),
+                    log_target=True, reduction="batchmean") * t * t
+
+
+def freeze_for_feature_extraction(model: RealNet, new_rcs: list[int]) -> list[torch.nn.Parameter]:
+    """Feature extraction baseline: everything frozen but the promoted RCs' rows.
+
+    Returns the parameters to optimise; a gradient hook zeroes the other RC
+    rows so that the RCs still scoring the unknown do not move either.
+    """
+    for p in model.parameters():
+        p.requires_grad_(False)
+    rc = model.head.redundant
+    keep = torch.zeros(rc.out_features, 1)
+    keep[new_rcs] = 1.0
+    rc.weight.requires_grad_(True)
+    rc.bias.requires_grad_(True)
+    rc.weight.register_hook(lambda g: g * keep.to(g.device))
+    rc.bias.register_hook(lambda g: g * keep[:, 0].to(g.device))
+    return [rc.weight, rc.bias]

@@ -1,0 +1,100 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from real_mini.data.dataset import model_labels, open_dataset
+from real_mini.data.taxonomy import IGNORE, NUSCENES_SPLIT, UNKNOWN
+from real_mini.errors import ConfigError
+from real_mini.evaluation.evaluate import il_metrics
+from real_mini.model.network import load_checkpoint
+from real_mini.training.incremental import lwf_loss, merge_pseudo_labels
+from real_mini.training.trainer import TrainConfig, train
+
+SMALL = {"widths": [8, 16], "feat_dim": 16}
+
+
+def test_merge_novel_gt_wins_void_stays_void_threshold():
+    given = np.array([IGNORE, 13, IGNORE, IGNORE, 13, IGNORE])
+    predicted = np.array([3, 5, UNKNOWN, 7, 2, 4])
+    conf = np.array([0.9, 0.9, 0.9, 0.4, 0.1, 0.95])
+    void = np.array([False, False, False, False, False, True])
+    merged = merge_pseudo_labels(given, predicted, conf, void)
+    np.testing.assert_array_equal(merged, [3, 13, IGNORE, 7, 13, IGNORE])
+    strict = merge_pseudo_labels(given, predicted, conf, void, threshold=0.5)
+    # low-confidence pseudo labels are dropped, but the given GT never is
+    np.testing.assert_array_equal(strict, [3, 13, IGNORE, IGNORE, 13, IGNORE])
+
+
+def test_lwf_loss_is_zero_for_identical_outputs_and_positive_otherwise():
+    a = torch.randn(50, 6)
+    assert lwf_loss(a, a.clone()).abs() < 1e-6
+    assert lwf_loss(a, torch.randn(50, 6)) > 0
+
+
+def _small(world, out, stage, **kw):
+    return train(TrainConfig(stage=stage, data=str(world), out=str(out), world="nuscenes",
+                             epochs=1, max_scans=2, model=SMALL, **kw))
+
+
+@pytest.fixture(scope="module")
+def nus(tmp_path_factory):
+    from real_mini.data.generate import generate_world
+
+    root = tmp_path_factory.mktemp("nus") / "w"
+    generate_world("nuscenes", root, {"train": 2, "val": 1, "test": 1}, seed=1, progress=False)
+    out = tmp_path_factory.mktemp("nus_runs")
+    closed = _small(root, out / "closed", "closed")
+    m_o = _small(root, out / "open", "open", init=str(closed), num_redundant=5)
+    return root, out, m_o
+
+
+def test_sequential_two_steps_promote_one_rc_each(nus):
+    root, out, m_o = nus
+    s1 = _small(root, out / "s1", "incremental", init=str(m_o), step=1)
+    s2 = _small(root, out / "s2", "incremental", init=str(s1), step=2)
+    m1, p1 = load_checkpoint(s1)
+    m2, p2 = load_checkpoint(s2)
+    assert m1.config.num_promoted == 1 and m2.config.num_promoted == 2
+    assert {"coverage", "accuracy"} <= set(p1["pseudo_label_quality"])
+    test = open_dataset(root, "test")
+    r = il_metrics(m2, test, NUSCENES_SPLIT, 2)
+    assert set(r["iou"]) == set(NUSCENES_SPLIT.old + NUSCENES_SPLIT.novel[:2])
+    # step 2 must start from step 1: skipping or repeating a step is refused
+    with pytest.raises(ConfigError, match="already knows 1"):
+        _small(root, out / "bad", "incremental", init=str(s1), step=1)
+
+
+def test_first_step_keeps_m_o_weights_and_rc_layout(nus):
+    root, out, m_o = nus
+    teacher, _ = load_checkpoint(m_o)
+    path = _small(root, out / "fe", "incremental", init=str(m_o), step=1, method="feature")
+    model, _ = load_checkpoint(path)
+    t, m = teacher.state_dict(), model.state_dict()
+    # feature extraction: the backbone and normal classifiers are untouched ...
+    for k in t:
+        if "redundant" not in k:
+            assert torch.equal(t[k], m[k]), k
+    # ... and so are the RCs that still score the unknown; only RC 0 learned
+    assert not torch.equal(t["head.redundant.weight"][0], m["head.redundant.weight"][0])
+    assert torch.equal(t["head.redundant.weight"][1:], m["head.redundant.weight"][1:])
+
+
+@pytest.mark.parametrize("method", ["finetune", "lwf"])
+def test_baselines_train(nus, method):
+    root, out, m_o = nus
+    path = _small(root, out / method, "incremental", init=str(m_o), step=1, method=method)
+    log = json.loads((path.parent / "train_log.jsonl").read_text().splitlines()[-1])
+    assert np.isfinite(log["loss"])
+    if method == "lwf":
+        assert {"ce", "kd"} <= set(log)
+
+
+def test_incremental_view_labels_only_the_new_class(nus):
+    root, _, _ = nus
+    scan = open_dataset(root, "train")[0]
+    lab = model_labels(scan, NUSCENES_SPLIT, "incremental", step=2)
+    assert set(np.unique(lab)) <= {IGNORE, NUSCENES_SPLIT.num_old + 2}
+    both = model_labels(scan, NUSCENES_SPLIT, "incremental", step=2, known=0)
+    assert set(np.unique(both)) <= {IGNORE, 13, 14}
