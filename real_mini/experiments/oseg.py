@@ -47,8 +47,9 @@ class Protocol:
     closed_epochs: int
     open_epochs: int
     upper_epochs: int
-    sweeps: dict[str, list[float]] = field(default_factory=dict)
+    sweeps: dict[str, list[float]] = field(default_factory=dict)  # Fig. 5: KITTI world only
     ablations: bool = True
+    il_epochs: int = 4
     batch_size: int = 2
     seed: int = 0
 
@@ -58,8 +59,9 @@ SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
 #: the paper's defaults (Sec. 5.2): the centre of every sweep.
 DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
-    "quick": Protocol({"train": 16, "val": 4, "test": 6}, 4, 2, 4, ablations=False),
-    "full": Protocol({"train": 60, "val": 10, "test": 16}, 16, 6, 16, sweeps=SWEEPS),
+    "quick": Protocol({"train": 16, "val": 4, "test": 6}, 4, 2, 4, ablations=False, il_epochs=2),
+    "full": Protocol({"train": 60, "val": 10, "test": 16}, 16, 6, 16, sweeps=SWEEPS,
+                     il_epochs=5),
 }
 
 
@@ -100,6 +102,12 @@ def _subsample(c, n: int = 200_000, seed: int = 0) -> tuple[np.ndarray, np.ndarr
     return c.target[idx] == UNKNOWN, c.score[idx]
 
 
+def num_redundant_for(split: Split) -> int:
+    """RCs of M_o: the paper's 3, but at least one per novel class + one that stays unknown,
+    so the sequential IL of Tab. 5 can promote one RC per step (Eq. 3)."""
+    return max(DEFAULTS["num_redundant"], len(split.novel) + 1)
+
+
 def run_oseg(
     world: str, out: str | Path, mode: str = "quick", data: str | None = None,
     device: str = "cpu", force: bool = False, log=print,
@@ -128,11 +136,13 @@ def run_oseg(
     t0 = time.time()
     upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs), force)
     timings["train upper"] = time.time() - t0
-    open_runs: dict[str, dict] = {"real": {}}
+    r_default = num_redundant_for(split)
+    sweeps = proto.sweeps if world == "kitti" else {}
+    open_runs: dict[str, dict] = {"real": {"num_redundant": r_default}}
     if proto.ablations:
-        open_runs["lcal_only"] = {"synthesis": "none"}
-        open_runs["ground"] = {"synthesis": "ground"}
-    for param, values in proto.sweeps.items():
+        open_runs["lcal_only"] = {"synthesis": "none", "num_redundant": r_default}
+        open_runs["ground"] = {"synthesis": "ground", "num_redundant": r_default}
+    for param, values in sweeps.items():
         for v in values:
             if v != DEFAULTS[param]:  # the default point is the "real" run itself
                 open_runs[f"{param}={v:g}"] = {param: int(v) if param == "num_redundant" else v}
@@ -158,7 +168,7 @@ def run_oseg(
         variants[name], c = _row(model, split, "real", val, test, device)
         if name == "real":
             rows["real"], collected["real"] = variants[name], c
-    for param in proto.sweeps:
+    for param in sweeps:
         variants[f"{param}={DEFAULTS[param]:g}"] = variants["real"]
     timings["evaluate"] = time.time() - t0
 
@@ -169,16 +179,17 @@ def run_oseg(
     save_png(score_histograms({"msp": scores["msp"], "real": scores["real"]}),
              figs / f"fig3_scores_{world}.png")
     save_png(pr_roc_curves(scores), figs / f"pr_roc_{world}.png")
-    if proto.sweeps:
-        sweeps = {p: [(v, variants[f"{p}={v:g}"]) for v in vals]
-                  for p, vals in proto.sweeps.items()}
-        save_png(sweep_plot(sweeps), figs / f"fig5_sweeps_{world}.png")
+    if sweeps:
+        points = {p: [(v, variants[f"{p}={v:g}"]) for v in vals] for p, vals in sweeps.items()}
+        save_png(sweep_plot(points), figs / f"fig5_sweeps_{world}.png")
     m_o, _ = load_checkpoint(open_ckpts["real"], split=split, stage="open")
     render_comparison(m_c, m_o, test, split, rows, figs / f"fig6_open_vs_closed_{world}.png",
                       device)
     timings["figures"] = time.time() - t0
 
     result = {"world": world, "mode": mode, "data": str(root), "table1": rows,
+              "checkpoints": {"closed": str(closed), "upper": str(upper),
+                              **{f"open-{k}": str(v) for k, v in open_ckpts.items()}},
               "variants": variants, "timings_s": {k: round(v, 1) for k, v in timings.items()}}
     write_json_atomic(out / f"oseg_{world}.json", result)
     write_bytes_atomic(out / f"oseg_{world}.md", oseg_markdown(result).encode())

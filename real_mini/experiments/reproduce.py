@@ -1,9 +1,10 @@
 """``real-mini reproduce``: every experiment of the paper on our benchmark, one command.
 
-Today it runs the OSeg experiments (Tab. 1, Tab. 2, Fig. 3, Fig. 5, Fig. 6) of
-each world; the incremental-learning tables join here when that stage lands.
-Results go to ``<out>/`` (``oseg_<world>.json`` / ``.md``, ``renders/``,
-``runs/`` with every checkpoint, reused by the next call).
+For each world: the OSeg experiments (Tab. 1, Tab. 2, Fig. 3, Fig. 5, Fig. 6)
+and then the incremental-learning ones (Tab. 3 / Tab. 4, and on the nuScenes
+world Tab. 5 and Fig. 7). Results go to ``<out>/`` (``oseg_<world>.*``,
+``il_<world>.*``, ``summary.md``, ``renders/``, and ``runs/`` with every
+checkpoint, reused by the next call, so a second run only evaluates).
 """
 
 from __future__ import annotations
@@ -12,7 +13,9 @@ import time
 from pathlib import Path
 
 from real_mini.data.formats import write_bytes_atomic
+from real_mini.data.taxonomy import get_split
 from real_mini.errors import ConfigError
+from real_mini.experiments.incremental import il_markdown, run_il
 from real_mini.experiments.oseg import oseg_markdown, run_oseg
 
 
@@ -29,9 +32,19 @@ def reproduce(
         worlds = ["kitti" if format == "semantickitti" else "nuscenes"]
     t0 = time.time()
     parts = [f"# real-mini reproduce ({mode})", ""]
+    timings = []
     for world in worlds:
+        t = time.time()
         result = run_oseg(world, out, mode, data=data, device=device, force=force)
         parts.append(oseg_markdown(result))
+        timings.append((f"{world} OSeg", time.time() - t))
+        t = time.time()
+        il = run_il(result, out, mode, device=device, force=force)
+        parts.append(il_markdown(il, get_split(world)))
+        timings.append((f"{world} IL", time.time() - t))
+    parts += ["### Time per stage", "", "| stage | seconds |", "|---|---|"]
+    parts += [f"| {name} | {sec:.0f} |" for name, sec in timings]
+    parts.append("")
     parts.append(f"Total wall time: {time.time() - t0:.0f} s on this machine.")
     summary = "\n".join(parts) + "\n"
     write_bytes_atomic(Path(out) / "summary.md", summary.encode())

@@ -1,0 +1,167 @@
+"""The incremental-learning experiments of the paper on our benchmark.
+
+* Tab. 3 (KITTI world, 18 + 1) and Tab. 4 (nuScenes world, 12 + 4 at once):
+  closed-set, upper bound, Finetune, Feature extraction, LwF and REAL, each
+  evaluated on val and test (mIoU, mIoU_novel, mIoU_old);
+* Tab. 5 / Fig. 7: the nuScenes world learns its four novel classes one at a
+  time (REAL_1 .. REAL_4), each step from the previous model, with per-class IoU;
+* the pseudo-label confidence threshold (the reference code uses none) and
+  the rendered strip GT | closed-set | open-set | after each IL step.
+
+Models come from :mod:`real_mini.experiments.oseg` (M_c, M_o, the upper
+bound) and are reused when already trained.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from real_mini.data.dataset import model_labels, open_dataset
+from real_mini.data.formats import write_bytes_atomic, write_json_atomic
+from real_mini.data.taxonomy import UNKNOWN, Split, get_split
+from real_mini.evaluation.evaluate import il_metrics, predict_open, predict_scan
+from real_mini.experiments.oseg import PROTOCOLS, train_or_reuse
+from real_mini.model.network import load_checkpoint
+from real_mini.rendering.figures import save_png
+from real_mini.rendering.views import focus_camera, prediction_panels
+from real_mini.training.trainer import TrainConfig
+
+METHOD_NAMES = {"closed": "Closed-set", "upper": "Upper bound", "finetune": "Finetune",
+                "feature": "Feature extraction", "lwf": "LwF", "real": "REAL",
+                "real_th": "REAL, pseudo labels >= 0.9 confidence"}
+PSEUDO_THRESHOLD = 0.9
+
+
+def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu",
+           force: bool = False) -> dict:
+    """Tab. 3 / Tab. 4 (+ Tab. 5 and Fig. 7 on the nuScenes world) from an OSeg result."""
+    world, root = oseg["world"], Path(oseg["data"])
+    split = get_split(world)
+    proto = PROTOCOLS[mode]
+    out = Path(out)
+    runs = out / "runs" / world
+    ck = oseg["checkpoints"]
+    n = len(split.novel)
+
+    def cfg(name: str, init: str, step: int, **kw) -> TrainConfig:
+        return TrainConfig(stage="incremental", data=str(root), out=str(runs / name),
+                           world=world, init=init, step=step, epochs=proto.il_epochs,
+                           batch_size=proto.batch_size, seed=proto.seed, device=device, **kw)
+
+    # all novel classes at once (Tab. 3 with n = 1, Tab. 4 with n = 4)
+    paths = {"closed": ck["closed"], "upper": ck["upper"]}
+    for method in ("finetune", "feature", "lwf", "real"):
+        paths[method] = str(train_or_reuse(cfg(f"il-{method}", ck["open-real"], n,
+                                               method=method), force))
+    paths["real_th"] = str(train_or_reuse(cfg("il-real-th", ck["open-real"], n,
+                                              pseudo_threshold=PSEUDO_THRESHOLD), force))
+    val, test = open_dataset(root, "val"), open_dataset(root, "test")
+    table: dict[str, dict] = {}
+    pseudo: dict[str, dict] = {}
+    for method, path in paths.items():
+        model, payload = load_checkpoint(path, split=split)
+        table[method] = {"val": il_metrics(model, val, split, n, device),
+                         "test": il_metrics(model, test, split, n, device)}
+        if "pseudo_label_quality" in payload:
+            pseudo[method] = payload["pseudo_label_quality"]
+    result = {"world": world, "table": table, "pseudo_labels": pseudo,
+              "checkpoints": paths}
+
+    if n > 1:  # Tab. 5: one class per step, each from the previous model
+        init, steps = ck["open-real"], []
+        for k in range(1, n + 1):
+            init = str(train_or_reuse(cfg(f"il-seq-{k}", init, k), force))
+            model, _ = load_checkpoint(init, split=split)
+            steps.append({"step": k, "checkpoint": init,
+                          "test": il_metrics(model, test, split, n, device)})
+        result["sequential"] = steps
+        figs = out / "renders"
+        save_png(sequential_plot(steps, table, split), figs / f"fig7_sequential_{world}.png")
+        render_strip(result, oseg, split, test, figs / f"fig1_open_world_{world}.png", device)
+    write_json_atomic(out / f"il_{world}.json", result)
+    write_bytes_atomic(out / f"il_{world}.md", il_markdown(result, split).encode())
+    return result
+
+
+def sequential_plot(steps: list[dict], table: dict, split: Split) -> Figure:
+    """Fig. 7: mIoU_old / mIoU_novel / mIoU after each incremental step (test split)."""
+    fig = Figure(figsize=(5.5, 3.6), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = list(range(len(steps) + 1))
+    rows = [table["closed"]["test"]] + [s["test"] for s in steps]
+    for key, style, name in (("miou_old", "o-", "mIoU_old"), ("miou_novel", "s-", "mIoU_novel"),
+                             ("miou", "^-", "mIoU (all)")):
+        ax.plot(x, [r[key] for r in rows], style, label=name)
+        ax.axhline(table["upper"]["test"][key], ls=":", lw=0.8,
+                   color=ax.lines[-1].get_color())
+    labels = ["M_c"] + [f"+{split.novel[s['step'] - 1]}" for s in steps]
+    ax.set_xticks(x, labels, rotation=20, fontsize=8)
+    ax.set_ylabel("% (dotted: upper bound)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("incremental steps, nuScenes world (test)")
+    fig.tight_layout()
+    return fig
+
+
+def render_strip(result: dict, oseg: dict, split: Split, test, path: Path,
+                 device: str = "cpu") -> Path:
+    """Paper Fig. 1 / 7: GT | closed-set | open-set | after each IL step, unknown in pink."""
+    counts = [int((model_labels(test[i], split, "eval") == UNKNOWN).sum())
+              for i in range(len(test))]
+    scan = test[int(np.argmax(counts))]
+    gt = model_labels(scan, split, "eval", step=len(split.novel))
+    m_c, _ = load_checkpoint(oseg["checkpoints"]["closed"])
+    m_o, _ = load_checkpoint(oseg["checkpoints"]["open-real"])
+    closed = predict_scan(m_c, scan, "msp", split.num_old, device)["pred"]
+    r = predict_scan(m_o, scan, "real", split.num_old, device)
+    th = oseg["table1"]["real"]["threshold"] or 0.5
+    labels = [gt, closed, predict_open(r["pred"], r["score"], th)]
+    titles = ["ground truth (all classes)", "closed-set M_c", "open-set M_o (unknown pink)"]
+    for s in result["sequential"]:
+        m, _ = load_checkpoint(s["checkpoint"])
+        out = predict_scan(m, scan, "real", split.num_old, device)
+        labels.append(predict_open(out["pred"], out["score"], th))
+        titles.append(f"REAL_{s['step']}: + {split.novel[s['step'] - 1]}")
+    cam = focus_camera(scan.xyz, model_labels(scan, split, "eval") == UNKNOWN, distance=30.0)
+    fig = prediction_panels(scan.xyz, labels, titles, split, camera=cam, width=720,
+                            height=480)
+    return save_png(fig, path)
+
+
+def il_markdown(result: dict, split: Split) -> str:
+    world, table = result["world"], result["table"]
+    n = len(split.novel)
+    name = {"kitti": "Tab. 3", "nuscenes": "Tab. 4"}.get(world, "IL")
+    lines = [f"### {name}: incremental learning, {world} world, "
+             f"{split.num_old} + {n} ({', '.join(split.novel)})", "",
+             "| Method | val mIoU | val mIoU_novel | val mIoU_old | test mIoU | test mIoU_novel "
+             "| test mIoU_old |", "|---|---|---|---|---|---|---|"]
+    for method, row in table.items():
+        cells = [f"{row[s][k]:.1f}" for s in ("val", "test") for k in ("miou", "miou_novel",
+                                                                      "miou_old")]
+        lines.append(f"| {METHOD_NAMES[method]} | " + " | ".join(cells) + " |")
+    if result["pseudo_labels"]:
+        lines += ["", "Pseudo labels on the training scans (share of labelled points that get a "
+                  "label, and how often it is right):", ""]
+        for m, q in result["pseudo_labels"].items():
+            lines.append(f"- {METHOD_NAMES[m]}: coverage {100 * q['coverage']:.1f} %, "
+                         f"accuracy {100 * q['accuracy']:.1f} %")
+    if "sequential" in result:
+        classes = list(split.old + split.novel)
+        lines += ["", f"### Tab. 5: one novel class per step, {world} world (test IoU per class)",
+                  "", "| Method | " + " | ".join(classes) + " | mIoU | mIoU_novel | mIoU_old |",
+                  "|---|" + "---|" * (len(classes) + 3)]
+        rows = [("Upper bound", table["upper"]["test"]), ("Closed-set", table["closed"]["test"])]
+        rows += [(f"REAL_{s['step']}", s["test"]) for s in result["sequential"]]
+        for label, r in rows:
+            cells = ["–" if r["iou"].get(c) is None else f"{r['iou'][c]:.1f}" for c in classes]
+            cells += [f"{r['miou']:.1f}", f"{r['miou_novel']:.1f}", f"{r['miou_old']:.1f}"]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
