@@ -236,6 +236,21 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
     return loss, parts
 
 
+def distributed_setup(device: str) -> tuple[int, int]:
+    """(rank, world size); joins the process group when launched by ``torchrun``.
+
+    gloo on CPU (tested with 2 processes), NCCL on CUDA devices.
+    """
+    world_size = int(os.environ.get("WORLD_SIZE", "1"))
+    if world_size == 1:
+        return 0, 1
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+    return dist.get_rank(), world_size
+
+
 def pseudo_label_quality(scans, labels: list[np.ndarray], split: Split, step: int) -> dict:
     """How much of each scan the pseudo labels cover, and how often they are right."""
     covered = correct = total = 0
@@ -258,7 +273,9 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         raise ConfigError(
             f"{out} already holds a run; choose another --out, or --resume to continue it"
         )
-    out.mkdir(parents=True, exist_ok=True)
+    rank, world_size = distributed_setup(cfg.device)
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
@@ -271,6 +288,9 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     params = list(model.parameters())
     if cfg.stage == "incremental" and cfg.method == "feature":
         params = freeze_for_feature_extraction(model, list(range(known, cfg.step)))
+    net = model
+    if world_size > 1:  # DDP averages the gradients; every rank holds the same weights
+        net = torch.nn.parallel.DistributedDataParallel(model)
     opt = torch.optim.Adam(params, lr=cfg.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs) if (
         cfg.stage in ("closed", "upper")) else None
@@ -317,13 +337,16 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         sums: dict[str, float] = {}
         t0 = time.time()
         batches = [order[i : i + cfg.batch_size] for i in range(0, n_scans, cfg.batch_size)]
-        bar = tqdm(batches, desc=f"{cfg.stage} {epoch + 1}/{cfg.epochs}", leave=False)
+        if world_size > 1:  # equal shares, or the ranks would wait on each other forever
+            batches = batches[: len(batches) - len(batches) % world_size][rank::world_size]
+        bar = tqdm(batches, desc=f"{cfg.stage} {epoch + 1}/{cfg.epochs}", leave=False,
+                   disable=rank > 0 or None)
         for idx in bar:
             points, labels, syn, batch = collate([
                 make_sample(data[int(i)], split, cfg, rng, cached_labels.get(int(i)), known)
                 for i in idx])
             points, labels, batch = (t.to(cfg.device) for t in (points, labels, batch))
-            out_h = model(points, batch, len(idx))
+            out_h = net(points, batch, len(idx))
             loss, parts = stage_loss(cfg, model, teacher, out_h, points, batch, labels,
                                      syn.to(cfg.device), len(idx), weight)
             opt.zero_grad(set_to_none=True)
@@ -334,7 +357,9 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
             bar.set_postfix(loss=f"{parts['loss']:.3f}")
         if sched is not None:
             sched.step()
-        means = {k: v / len(batches) for k, v in sums.items()}
+        if rank > 0:
+            continue  # rank 0 logs and checkpoints; the weights are the same on every rank
+        means = {k: v / max(len(batches), 1) for k, v in sums.items()}
         line = {"epoch": epoch + 1, "seconds": round(time.time() - t0, 2),
                 **{k: round(v, 5) for k, v in means.items()}}
         tqdm.write(f"[{cfg.stage}] epoch {epoch + 1}/{cfg.epochs} " +
@@ -346,6 +371,11 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
                  "torch_rng": torch.get_rng_state()}
         save_checkpoint(out / f"epoch_{epoch + 1:02d}.pt", model, split, cfg.stage, state)
         save_checkpoint(last, model, split, cfg.stage, state)
+    if world_size > 1:
+        torch.distributed.barrier()
+        torch.distributed.destroy_process_group()
+        if rank > 0:
+            return final
     save_checkpoint(final, model, split, cfg.stage, {**meta, "epoch": cfg.epochs})
     write_json_atomic(out / "train_config.json", asdict(cfg))
     return final
