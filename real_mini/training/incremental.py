@@ -63,15 +63,20 @@ def void_mask(scan: Scan, split: Split) -> np.ndarray:
 @torch.no_grad()
 def pseudo_labels(
     teacher: RealNet, scan: Scan, split: Split, step: int, known: int,
-    threshold: float | None = None, device: str = "cpu",
+    threshold: float | None = None, device: str = "cpu", given: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Eq. 11-12 for one scan: previous model's labels + the new classes' GT."""
+    """Eq. 11-12 for one scan: previous model's labels + the new classes' GT.
+
+    ``given`` replaces the new classes' ground truth (e.g. labels of the
+    discovered objects only, :mod:`real_mini.evaluation.discovery`).
+    """
     teacher.eval()
     points = torch.from_numpy(np.ascontiguousarray(scan.points, dtype=np.float32)).to(device)
     batch = torch.zeros(len(points), dtype=torch.long, device=device)
     prob = F.softmax(teacher.logits_open(teacher(points, batch, 1)), 1)
     conf, pred = prob.max(1)
-    given = model_labels(scan, split, "incremental", step=step, known=known)
+    if given is None:
+        given = model_labels(scan, split, "incremental", step=step, known=known)
     return merge_pseudo_labels(given, pred.cpu().numpy(), conf.cpu().numpy(),
                                void_mask(scan, split), threshold)
 

@@ -87,6 +87,7 @@ class TrainConfig:
     step: int = 1  # novel classes known after this step (the init model knows fewer)
     method: str = "real"  # real | finetune | feature | lwf
     pseudo_threshold: float | None = None  # min confidence of a pseudo label (None: keep all)
+    novel_labels: str | None = None  # .npz of per-scan new-class labels replacing the GT
     lwf_temperature: float = 2.0
     lwf_weight: float = 1.0
     model: dict = field(default_factory=dict)  # ModelConfig overrides (e.g. widths)
@@ -236,6 +237,25 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
     return loss, parts
 
 
+def _given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int) -> dict[int, np.ndarray]:
+    """The ``novel_labels`` file of an incremental step, by scan index (empty without one)."""
+    if not cfg.novel_labels:
+        return {}
+    from real_mini.evaluation.discovery import load_labels
+
+    table = load_labels(cfg.novel_labels)
+    out = {}
+    for i in range(n_scans):
+        name = data.names()[i]
+        if name not in table:
+            raise ConfigError(f"{cfg.novel_labels}: no labels for scan {name!r}")
+        if len(table[name]) != len(data[i]):
+            raise ConfigError(f"{cfg.novel_labels}: scan {name!r} has {len(data[i])} points, "
+                              f"the file gives {len(table[name])} labels")
+        out[i] = table[name]
+    return out
+
+
 def distributed_setup(device: str) -> tuple[int, int]:
     """(rank, world size); joins the process group when launched by ``torchrun``.
 
@@ -296,11 +316,14 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         cfg.stage in ("closed", "upper")) else None
     cached_labels: dict[int, np.ndarray] = {}
     meta_extra: dict = {}
+    given = _given_labels(cfg, data, n_scans)
     if cfg.stage == "incremental" and cfg.method == "real":
         teacher.to(cfg.device)
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
             cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
-                                             cfg.pseudo_threshold, cfg.device)
+                                             cfg.pseudo_threshold, cfg.device, given.get(i))
+    else:
+        cached_labels.update(given)
         meta_extra["pseudo_label_quality"] = pseudo_label_quality(
             [data[i] for i in range(n_scans)], [cached_labels[i] for i in range(n_scans)],
             split, cfg.step)
