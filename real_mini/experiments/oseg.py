@@ -50,7 +50,7 @@ class Protocol:
     sweeps: dict[str, list[float]] = field(default_factory=dict)  # Fig. 5: KITTI world only
     ablations: bool = True
     il_epochs: int = 4
-    batch_size: int = 2
+    batch_size: int = 1
     seed: int = 0
 
 
@@ -59,8 +59,9 @@ SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
 #: the paper's defaults (Sec. 5.2): the centre of every sweep.
 DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
-    "quick": Protocol({"train": 16, "val": 4, "test": 6}, 4, 2, 4, ablations=False, il_epochs=2),
-    "full": Protocol({"train": 60, "val": 10, "test": 16}, 16, 6, 16, sweeps=SWEEPS,
+    "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
+                      il_epochs=3),
+    "full": Protocol({"train": 60, "val": 10, "test": 16}, 24, 6, 24, sweeps=SWEEPS,
                      il_epochs=5),
 }
 

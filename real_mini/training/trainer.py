@@ -68,8 +68,8 @@ class TrainConfig:
     world: str = "kitti"  # kitti | nuscenes: which split (old / novel classes) applies
     init: str | None = None  # checkpoint to start from (M_c for --stage open)
     epochs: int = 10
-    lr: float = 1e-3
-    batch_size: int = 2
+    lr: float | None = None  # None: 2e-3 from scratch (closed, upper), 1e-3 fine-tuning (paper)
+    batch_size: int = 1  # measured: batch 1 at lr 2e-3 beats batch 2 at 1e-3 per CPU second
     max_scans: int | None = None
     num_redundant: int = 3  # r
     lambda_cal: float = 0.1
@@ -311,7 +311,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     net = model
     if world_size > 1:  # DDP averages the gradients; every rank holds the same weights
         net = torch.nn.parallel.DistributedDataParallel(model)
-    opt = torch.optim.Adam(params, lr=cfg.lr)
+    lr = cfg.lr if cfg.lr is not None else (2e-3 if cfg.stage in ("closed", "upper") else 1e-3)
+    opt = torch.optim.Adam(params, lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs) if (
         cfg.stage in ("closed", "upper")) else None
     cached_labels: dict[int, np.ndarray] = {}
