@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -186,9 +187,15 @@ def read_nuscenes_points(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarra
     raw = _read_raw(path, 20, "nuScenes .pcd.bin (5 x float32)")
     arr = np.frombuffer(raw, dtype=np.float32).reshape(-1, 5)
     check_points(arr, path)
+    ring = arr[:, 4]
+    if ((ring < 0) | (ring > np.iinfo(np.int16).max)).any():
+        raise FormatError(
+            f"{path}: ring index (5th value) outside 0..32767; the file is not a nuScenes "
+            ".pcd.bin (x, y, z, intensity, ring) or is corrupted"
+        )
     points = arr[:, :4].copy()
     points[:, 3] /= 255.0
-    return points, arr[:, 4].astype(np.int16)
+    return points, ring.astype(np.int16)
 
 
 def read_nuscenes_lidarseg(path: str | os.PathLike, num_points: int) -> np.ndarray:
@@ -206,10 +213,20 @@ def read_nuscenes_panoptic(path: str | os.PathLike, num_points: int) -> tuple[np
     if not path.is_file():
         raise FormatError(f"{path}: panoptic label file not found")
     try:
-        with np.load(path, allow_pickle=False) as z:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise ValueError("a single .npy array, not an .npz archive")
+        with z:
             data = z["data"]
-    except (ValueError, KeyError, OSError) as e:
+    except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile) as e:
         raise FormatError(f"{path}: not a nuScenes panoptic .npz with a 'data' array ({e})") from e
+    if data.ndim != 1 or not (np.issubdtype(data.dtype, np.integer) or data.dtype == bool):
+        raise FormatError(
+            f"{path}: 'data' is a {data.dtype} array of shape {data.shape}; a nuScenes panoptic "
+            "label is one unsigned integer (class * 1000 + instance) per point"
+        )
+    if data.size and (int(data.min()) < 0 or int(data.max()) > 0xFFFFFFFF):
+        raise FormatError(f"{path}: panoptic labels outside 0..2**32-1; not a panoptic label file")
     _check_count(data.size, num_points, path)
     data = data.astype(np.uint32)
     sem = data // 1000

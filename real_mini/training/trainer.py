@@ -323,12 +323,12 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
             cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
                                              cfg.pseudo_threshold, cfg.device, given.get(i))
-    else:
-        cached_labels.update(given)
         meta_extra["pseudo_label_quality"] = pseudo_label_quality(
             [data[i] for i in range(n_scans)], [cached_labels[i] for i in range(n_scans)],
             split, cfg.step)
         tqdm.write(f"[incremental] pseudo labels: {meta_extra['pseudo_label_quality']}")
+    else:
+        cached_labels.update(given)
     weight = None
     if cfg.class_weight_power > 0:
         num_ids = 1 + split.num_old + (len(split.novel) if cfg.stage == "upper" else 0) + (

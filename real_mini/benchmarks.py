@@ -1,0 +1,531 @@
+"""Benchmarks against the budgets of DESIGN.md Sec. 6 (``real-mini bench``).
+
+Every measurement is repeated; we report the median and the spread (min, max
+and the interquartile range) next to its budget and next to a reference
+measured in the same run on the same machine, so a number is never read
+without its context. Results go to ``<out>/bench.json`` and
+``<out>/bench.md`` (written atomically) and the scaling plot to
+``renders/bench_scaling.png``.
+
+Nothing here is asserted by the unit tests: wall-clock times depend on the
+machine and on its background load, which the report records.
+
+Measured:
+
+* unknown-object synthesis per 120k-point KITTI-world scan
+  (:func:`real_mini.training.synthesis.synthesize_unknowns`) against a plain
+  per-instance Python loop (:func:`naive_synthesis`);
+* world + scan generation (scans/s) with the share of Open3D ray casting;
+* inference latency per full scan and training throughput of ``RealNet``
+  (default :class:`ModelConfig`, KITTI geometry), parameter count, peak RSS;
+* off-screen rendering of 120k points at 1280x720, Open3D vs. the fallback
+  rasteriser, first frame and steady state;
+* scaling: inference time / memory vs. points per scan and training time vs.
+  number of scans.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import platform
+import resource
+import statistics
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from real_mini.data.formats import write_bytes_atomic, write_json_atomic
+
+#: DESIGN.md Sec. 6 (2 CPU cores, no GPU).
+BUDGETS = {
+    "synthesis_ms": 1.0,  # <= 1 ms per 120k-point scan
+    "generation_scans_per_s": 20.0,  # >= 20 scans/s
+    "inference_ms": 100.0,  # <= 100 ms per full scan (10 Hz)
+    "render_s": 1.0,  # <= 1 s for 120k points at 1280x720
+    "peak_memory_gb": 3.0,  # <= 3 GB
+    "reproduce_quick_min": 10.0,  # <= 10 min (measured by others: see benchmarks/README.md)
+    "notebooks_min": 10.0,  # <= 10 min (measured by others: see benchmarks/README.md)
+}
+SCALING_POINTS = (30_000, 60_000, 120_000, 240_000)
+
+
+# ------------------------------------------------------------------ helpers
+def summarize(samples: list[float]) -> dict:
+    """Median, min, max and IQR of repeated measurements."""
+    xs = sorted(float(x) for x in samples)
+    q = np.percentile(xs, [25, 75]) if len(xs) > 1 else (xs[0], xs[0])
+    return {"median": statistics.median(xs), "min": xs[0], "max": xs[-1],
+            "iqr": float(q[1] - q[0]), "n": len(xs)}
+
+
+def repeat(fn: Callable[[], object], n: int, warmup: int = 1) -> list[float]:
+    """Seconds per call of ``fn`` over ``n`` timed calls after ``warmup`` untimed ones."""
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def peak_rss_gb() -> float:
+    """Peak resident memory of this process so far (Linux: ru_maxrss in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
+def reset_peak_rss() -> bool:
+    """Reset the kernel's peak-RSS mark (Linux ``clear_refs`` 5); False where unsupported."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def peak_rss_since_reset_gb() -> float:
+    """Peak RSS since :func:`reset_peak_rss` (VmHWM); the process peak where unsupported."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 2**20
+    except OSError:
+        pass
+    return peak_rss_gb()
+
+
+def rss_gb() -> float:
+    import psutil
+
+    return psutil.Process().memory_info().rss / 2**30
+
+
+def machine() -> dict:
+    import torch
+
+    return {"cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+            "load_average_1min": round(os.getloadavg()[0], 2), "python": platform.python_version(),
+            "torch": torch.__version__, "platform": platform.platform(),
+            "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "(unset)"),
+            "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "(unset)")}
+
+
+def kitti_scan(seed: int = 0):
+    from real_mini.data import world as W
+
+    return W.generate_scan(W.world_config("kitti"), seed)
+
+
+def resize_scan(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Subsample (n < N) or duplicate with 1 cm jitter (n > N) a scan to ``n`` points."""
+    if n <= len(points):
+        return points[np.sort(rng.choice(len(points), n, replace=False))]
+    extra = points[rng.integers(0, len(points), n - len(points))].copy()
+    extra[:, :3] += rng.normal(0, 0.01, (len(extra), 3)).astype(np.float32)
+    return np.concatenate([points, extra])
+
+
+# ------------------------------------------------------------------ synthesis
+def naive_synthesis(points, labels, instance, syn_classes, rng, p_syn=0.5, min_points=20):
+    """The reference: a plain Python loop over instances, boolean mask per instance."""
+    from real_mini.data.taxonomy import UNKNOWN
+    from real_mini.training.synthesis import GROW, SHRINK
+
+    out, new_labels = points.copy(), labels.copy()
+    mask = np.zeros(len(labels), bool)
+    for inst_id in np.unique(instance[instance > 0]):
+        sel = instance == inst_id
+        if labels[sel][0] not in syn_classes or sel.sum() < min_points:
+            continue
+        if rng.random() >= p_syn:
+            continue
+        lo, hi = GROW if rng.random() < 0.5 else SHRINK
+        s = rng.uniform(lo, hi)
+        xyz = out[sel, :3]
+        c = xyz.mean(axis=0)
+        out[sel, :3] = c + s * (xyz - c)
+        new_labels[sel] = UNKNOWN
+        mask |= sel
+    return out, new_labels, mask
+
+
+def bench_synthesis(repeats: int) -> dict:
+    from real_mini.data.dataset import model_labels
+    from real_mini.data.taxonomy import get_split
+    from real_mini.training.synthesis import synthesize_unknowns
+
+    split = get_split("kitti")
+    scan = kitti_scan(0)
+    labels = model_labels(scan, split, "closed")
+    syn = split.model_ids(split.k_syn)
+    n = max(repeats * 20, 50)  # sub-millisecond: many repeats are cheap
+    rng = np.random.default_rng(0)
+    vec = repeat(lambda: synthesize_unknowns(scan.points, labels, scan.instance, syn, rng,
+                                             p_syn=1.0), n, warmup=3)
+    ref = repeat(lambda: naive_synthesis(scan.points, labels, scan.instance, syn, rng,
+                                         p_syn=1.0), max(repeats * 4, 10), warmup=1)
+    n_inst = int(np.unique(scan.instance[np.isin(labels, syn) & (scan.instance > 0)]).size)
+    return {"points": len(scan), "syn_instances": n_inst, "p_syn": 1.0,
+            "vectorised_ms": _scale(summarize(vec), 1e3),
+            "naive_loop_ms": _scale(summarize(ref), 1e3),
+            "budget_ms": BUDGETS["synthesis_ms"]}
+
+
+def _scale(s: dict, k: float) -> dict:
+    return {key: (v * k if key in ("median", "min", "max", "iqr") else v) for key, v in s.items()}
+
+
+# ------------------------------------------------------------------ generation
+def bench_generation(world: str, n: int) -> dict:
+    """World + scan generation: scans/s and the ray-casting share (BVH build + cast_rays)."""
+    from real_mini.data import world as W
+
+    cfg = W.world_config(world)
+    W._generate(cfg, 10_000)  # warm template caches and Open3D
+    per_scan, cast, pts = [], [], []
+    for seed in range(n):
+        t0 = time.perf_counter()
+        scan, cast_s, _ = W._generate(cfg, seed)
+        per_scan.append(time.perf_counter() - t0)
+        cast.append(cast_s)
+        pts.append(len(scan))
+    total = sum(per_scan)
+    return {"world": world, "scans": n, "scans_per_s": n / total,
+            "ms_per_scan": _scale(summarize(per_scan), 1e3),
+            "ray_cast_ms": _scale(summarize(cast), 1e3),
+            "ray_cast_share": sum(cast) / total, "mean_points": float(np.mean(pts)),
+            "budget_scans_per_s": BUDGETS["generation_scans_per_s"]}
+
+
+def _one_scan(args: tuple[str, int]) -> int:
+    from real_mini.data import world as W
+
+    return len(W.generate_scan(W.world_config(args[0]), args[1]))
+
+
+def bench_generation_pool(world: str, n: int, workers: int = 2) -> dict:
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers) as ex:
+        list(ex.map(_one_scan, [(world, 10_000 + i) for i in range(workers)]))  # warm up
+        t0 = time.perf_counter()
+        list(ex.map(_one_scan, [(world, s) for s in range(n)], chunksize=max(1, n // 8)))
+        dt = time.perf_counter() - t0
+    return {"world": world, "workers": workers, "scans": n, "scans_per_s": n / dt}
+
+
+# ------------------------------------------------------------------ model
+def _model(backbone: str = "range_unet", num_redundant: int = 3):
+    from real_mini.data.taxonomy import get_split
+    from real_mini.model.network import SENSOR_GEOMETRY, ModelConfig, RealNet
+
+    split = get_split("kitti")
+    return RealNet(ModelConfig(num_classes=split.num_old, num_redundant=num_redundant,
+                               backbone=backbone, **SENSOR_GEOMETRY["kitti"]))
+
+
+def _inputs(points_list: list[np.ndarray]):
+    import torch
+
+    pts = torch.from_numpy(np.concatenate(points_list).astype(np.float32))
+    sizes = torch.tensor([len(p) for p in points_list])
+    batch = torch.repeat_interleave(torch.arange(len(points_list)), sizes)
+    return pts, batch, len(points_list)
+
+
+def inference_fn(model, points: np.ndarray):
+    import torch
+
+    pts, batch, b = _inputs([points])
+    model.eval()
+
+    def run():
+        with torch.inference_mode():
+            return model.logits_open(model(pts, batch, b))
+
+    return run
+
+
+def train_step_fn(model, scans: list[np.ndarray], labels: list[np.ndarray], batch_size: int = 2):
+    """One pass (forward, backward, Adam step) over ``scans`` in batches of ``batch_size``."""
+    import torch
+
+    from real_mini.training.losses import closed_loss
+
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    batches = []
+    for i in range(0, len(scans), batch_size):
+        pts, batch, b = _inputs(scans[i:i + batch_size])
+        batches.append((pts, batch, b, torch.from_numpy(np.concatenate(labels[i:i + batch_size]))))
+
+    def run():
+        model.train()
+        for pts, batch, b, lab in batches:
+            loss, _ = closed_loss(model.logits_closed(model(pts, batch, b)), lab)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+    return run
+
+
+def bench_model(repeats: int) -> dict:
+    """Inference and training of each backbone, at torch's thread count and at 1 thread.
+
+    The 1-thread row is the reference: on a shared 2-core machine, OpenMP
+    threads that spin while waiting can make 2 threads far slower than 1
+    (``OMP_WAIT_POLICY=PASSIVE`` avoids it; see benchmarks/README.md).
+    """
+    import torch
+
+    from real_mini.data.dataset import model_labels
+    from real_mini.data.taxonomy import get_split
+    from real_mini.model.backbone import BACKBONES
+
+    split = get_split("kitti")
+    scans = [kitti_scan(s) for s in range(2)]
+    labels = [model_labels(s, split, "closed") for s in scans]
+    out = {}
+    default_threads = torch.get_num_threads()
+    try:
+        for name in BACKBONES:
+            for threads in sorted({default_threads, 1}, reverse=True):
+                torch.set_num_threads(threads)
+                out[f"{name}, {threads} thread{'s' if threads > 1 else ''}"] = _bench_one(
+                    name, threads, scans, labels, repeats)
+    finally:
+        torch.set_num_threads(default_threads)
+    return out
+
+
+def _bench_one(name: str, threads: int, scans, labels, repeats: int) -> dict:
+    model = _model(name)
+    gc.collect()
+    rss0 = rss_gb()
+    reset_peak_rss()
+    inf = repeat(inference_fn(model, scans[0].points), repeats, warmup=1)
+    inf_peak = peak_rss_since_reset_gb()
+    closed = _model(name, num_redundant=0)
+    step = train_step_fn(closed, [s.points for s in scans], labels, batch_size=2)
+    reset_peak_rss()
+    tr = repeat(step, max(2, repeats // 2), warmup=1)
+    train_peak = peak_rss_since_reset_gb()
+    return {
+        "backbone": name, "threads": threads,
+        "parameters": model.num_parameters(), "points": len(scans[0]),
+        "inference_ms": _scale(summarize(inf), 1e3),
+        "train_batch": 2, "train_s_per_batch": summarize(tr),
+        "train_scans_per_s": 2 / statistics.median(tr),
+        "rss_before_gb": rss0, "peak_rss_gb": peak_rss_gb(),
+        "inference_peak_rss_gb": inf_peak, "train_peak_rss_gb": train_peak,
+        "budget_inference_ms": BUDGETS["inference_ms"],
+        "budget_peak_memory_gb": BUDGETS["peak_memory_gb"],
+    }
+
+
+# ------------------------------------------------------------------ rendering
+def bench_render(repeats: int) -> dict:
+    from real_mini.data.taxonomy import SEMANTIC_KITTI
+    from real_mini.rendering import Camera, render_points, scan_colors
+    from real_mini.rendering.renderer import backend
+
+    scan = kitti_scan(0)
+    pts = resize_scan(scan.points, 120_000, np.random.default_rng(0))
+    rgb, _ = scan_colors(type(scan)(pts, name="bench"), SEMANTIC_KITTI, "height")
+    cam = Camera.chase()
+    out = {"points": len(pts), "size": "1280x720", "budget_s": BUDGETS["render_s"]}
+    usable = backend()  # probes Open3D in a subprocess first: a broken driver cannot crash us
+    for name in ("open3d", "fallback"):
+        if name == "open3d" and usable != "open3d":
+            out[name] = {"available": False, "reason": f"backend() chose {usable}"}
+            continue
+        fn = lambda n=name: render_points(pts[:, :3], rgb, cam, 1280, 720, 2.0,  # noqa: E731
+                                          backend_name=n)
+        t0 = time.perf_counter()
+        fn()
+        first = time.perf_counter() - t0
+        out[name] = {"available": True, "first_frame_s": first,
+                     "steady_s": summarize(repeat(fn, repeats, warmup=0))}
+    return out
+
+
+# ------------------------------------------------------------------ scaling
+def bench_scaling(repeats: int, train_scans: tuple[int, ...]) -> dict:
+    from real_mini.data.dataset import model_labels
+    from real_mini.data.taxonomy import get_split
+
+    split = get_split("kitti")
+    scan = kitti_scan(0)
+    rng = np.random.default_rng(0)
+    model = _model()
+    inference = []
+    for n in SCALING_POINTS:  # peak RSS is reset before each size (Linux clear_refs)
+        pts = resize_scan(scan.points, n, rng)
+        gc.collect()
+        rss0 = rss_gb()
+        reset_peak_rss()
+        t = repeat(inference_fn(model, pts), repeats, warmup=1)
+        inference.append({"points": n, "ms": _scale(summarize(t), 1e3), "rss_before_gb": rss0,
+                          "peak_rss_gb": peak_rss_since_reset_gb()})
+    pool = [kitti_scan(s) for s in range(max(train_scans))]
+    labels = [model_labels(s, split, "closed") for s in pool]
+    training = []
+    for k in train_scans:
+        closed = _model(num_redundant=0)
+        step = train_step_fn(closed, [s.points for s in pool[:k]], labels[:k], batch_size=2)
+        reset_peak_rss()
+        t = repeat(step, 1, warmup=1)
+        training.append({"scans": k, "epoch_s": summarize(t),
+                         "peak_rss_gb": peak_rss_since_reset_gb()})
+    return {"inference": inference, "training": training}
+
+
+def plot_scaling(scaling: dict, path: str | os.PathLike) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from real_mini.rendering.figures import save_png
+
+    fig = Figure(figsize=(12, 3.8), dpi=100)
+    a, b, c = fig.subplots(1, 3)
+    inf = scaling["inference"]
+    n = [r["points"] / 1000 for r in inf]
+    a.errorbar(n, [r["ms"]["median"] for r in inf],
+               yerr=[[r["ms"]["median"] - r["ms"]["min"] for r in inf],
+                     [r["ms"]["max"] - r["ms"]["median"] for r in inf]], marker="o", capsize=3)
+    a.axhline(BUDGETS["inference_ms"], color="r", ls="--", label="budget 100 ms")
+    a.set(xlabel="points per scan (k)", ylabel="inference ms (median, min-max)",
+          title="inference vs points")
+    a.legend()
+    b.plot(n, [r["rss_before_gb"] for r in inf], marker="o", label="RSS before (model loaded)")
+    b.plot(n, [r["peak_rss_gb"] for r in inf], marker="s", label="peak RSS during inference")
+    b.axhline(BUDGETS["peak_memory_gb"], color="r", ls="--", label="budget 3 GB")
+    b.set(xlabel="points per scan (k)", ylabel="GB", title="memory vs points")
+    b.legend()
+    tr = scaling["training"]
+    c.plot([r["scans"] for r in tr], [r["epoch_s"]["median"] for r in tr], marker="o")
+    c.set(xlabel="scans per epoch", ylabel="seconds per epoch", title="training vs scans")
+    for ax in (a, b, c):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return save_png(fig, path)
+
+
+# ------------------------------------------------------------------ report
+def _fmt(s: dict, unit: str = "", digits: int = 1) -> str:
+    return (f"{s['median']:.{digits}f}{unit} (min {s['min']:.{digits}f}, max "
+            f"{s['max']:.{digits}f}, IQR {s['iqr']:.{digits}f}; n={s['n']})")
+
+
+def markdown(r: dict) -> str:
+    m = r["machine"]
+    rows = ["| item | measured: median (spread) | budget | reference (same run) | within |",
+            "|---|---|---|---|---|"]
+    if "synthesis" in r:
+        s = r["synthesis"]
+        rows.append(f"| unknown-object synthesis, {s['points']:,}-point scan, "
+                    f"{s['syn_instances']} instances, p_syn=1 | "
+                    f"{_fmt(s['vectorised_ms'], ' ms', 3)}"
+                    f" | <= 1 ms | naive per-instance loop {_fmt(s['naive_loop_ms'], ' ms', 2)} | "
+                    f"{'yes' if s['vectorised_ms']['median'] <= 1 else 'NO'} |")
+    for g in r.get("generation", []):
+        rows.append(f"| world + scan generation ({g['world']}, {g['mean_points']:,.0f} pts), "
+                    f"1 process | {g['scans_per_s']:.1f} scans/s; "
+                    f"{_fmt(g['ms_per_scan'], ' ms/scan', 0)} | >= 20 scans/s | ray casting "
+                    f"{100 * g['ray_cast_share']:.0f} % ({g['ray_cast_ms']['median']:.0f} ms) | "
+                    f"{'yes' if g['scans_per_s'] >= 20 else 'NO'} |")
+    if "generation_pool" in r:
+        g = r["generation_pool"]
+        rows.append(f"| world + scan generation ({g['world']}), {g['workers']} processes | "
+                    f"{g['scans_per_s']:.1f} scans/s | >= 20 scans/s | 1-process row above | "
+                    f"{'yes' if g['scans_per_s'] >= 20 else 'NO'} |")
+    model = r.get("model", {})
+    for name, b in model.items():
+        others = [(k, o) for k, o in model.items()
+                  if o["backbone"] == b["backbone"] and o["threads"] != b["threads"]]
+        ref_inf = "; ".join(f"{o['threads']} thread(s): {o['inference_ms']['median']:.0f} ms"
+                            for _, o in others) or "-"
+        ref_tr = "; ".join(f"{o['threads']} thread(s): {o['train_scans_per_s']:.2f} scans/s"
+                           for _, o in others) or "-"
+        rows.append(f"| inference, {name} ({b['parameters']:,} params), one {b['points']:,}-pt "
+                    f"scan | {_fmt(b['inference_ms'], ' ms', 0)} | <= 100 ms | {ref_inf} | "
+                    f"{'yes' if b['inference_ms']['median'] <= 100 else 'NO'} |")
+        rows.append(f"| training, {name}, batch of 2 scans (fwd + bwd + Adam) | "
+                    f"{b['train_scans_per_s']:.2f} scans/s; "
+                    f"{_fmt(b['train_s_per_batch'], ' s/batch', 2)} | (none) | {ref_tr} | - |")
+        peak = max(b["inference_peak_rss_gb"], b["train_peak_rss_gb"])
+        rows.append(f"| peak memory (RSS), {name} | inference {b['inference_peak_rss_gb']:.2f} GB, "
+                    f"training {b['train_peak_rss_gb']:.2f} GB | <= 3 GB | RSS with the model "
+                    f"loaded {b['rss_before_gb']:.2f} GB | {'yes' if peak <= 3 else 'NO'} |")
+    if "render" in r:
+        rd = r["render"]
+        fb = rd["fallback"]
+        for name in ("open3d", "fallback"):
+            x = rd[name]
+            if not x.get("available"):
+                rows.append(f"| render {rd['points']:,} pts {rd['size']}, {name} | unavailable "
+                            f"({x['reason']}) | <= 1 s | - | - |")
+                continue
+            ref = (f"fallback steady {fb['steady_s']['median']:.2f} s" if name == "open3d"
+                   else "Open3D row above")
+            rows.append(f"| render {rd['points']:,} pts {rd['size']}, {name} | first frame "
+                        f"{x['first_frame_s']:.2f} s; steady {_fmt(x['steady_s'], ' s', 2)} | "
+                        f"<= 1 s | {ref} | "
+                        f"{'yes' if x['steady_s']['median'] <= 1 else 'NO'} |")
+    if "scaling" in r:
+        for x in r["scaling"]["inference"]:
+            rows.append(f"| scaling: inference at {x['points']:,} pts | "
+                        f"{_fmt(x['ms'], ' ms', 0)}; peak RSS {x['peak_rss_gb']:.2f} GB "
+                        f"(before {x['rss_before_gb']:.2f}) | <= 100 ms, 3 GB | 120k row | "
+                        f"{'yes' if x['ms']['median'] <= 100 else 'NO'} |")
+        for x in r["scaling"]["training"]:
+            rows.append(f"| scaling: one training epoch of {x['scans']} scans (batch 2) | "
+                        f"{x['epoch_s']['median']:.2f} s (n={x['epoch_s']['n']}); peak RSS "
+                        f"{x['peak_rss_gb']:.2f} GB | (none) | smallest row | - |")
+    rows.append("| `reproduce --quick`, by stage | see benchmarks/README.md | <= 10 min | - | - |")
+    rows.append("| notebook suite under nbval | see benchmarks/README.md | <= 10 min | - | - |")
+    head = (f"Measured {r['started']} on {m['cpus']} CPUs ({m['platform']}), torch "
+            f"{m['torch']} with {m['torch_threads']} threads, OMP_WAIT_POLICY "
+            f"{m['OMP_WAIT_POLICY']}; load average (1 min) "
+            f"{m['load_average_1min']} at the start and {r['load_average_end']} at the end"
+            f"{' (--quick)' if r['quick'] else ''}; total {r['seconds']:.0f} s.\n\n")
+    return head + "\n".join(rows) + "\n"
+
+
+def run_benchmarks(out: str | os.PathLike = "benchmarks/results", quick: bool = False,
+                   plot: str | os.PathLike | None = "renders/bench_scaling.png",
+                   only: tuple[str, ...] | None = None) -> dict:
+    """Run the benchmarks; write ``bench.json`` / ``bench.md`` under ``out``; return the results."""
+    t0 = time.perf_counter()
+    repeats = 3 if quick else 7
+    want = set(only or ("synthesis", "generation", "model", "render", "scaling"))
+    r: dict = {"started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+               "quick": quick, "machine": machine(), "budgets": BUDGETS}
+    if "synthesis" in want:
+        r["synthesis"] = bench_synthesis(repeats)
+    if "generation" in want:
+        r["generation"] = [bench_generation(w, 8 if quick else 40) for w in ("kitti", "nuscenes")]
+        r["generation_pool"] = bench_generation_pool("kitti", 8 if quick else 40)
+    if "model" in want:
+        r["model"] = bench_model(repeats)
+    if "render" in want:
+        r["render"] = bench_render(repeats)
+    if "scaling" in want:
+        r["scaling"] = bench_scaling(2 if quick else 5, (2, 4) if quick else (2, 4, 8))
+        if plot:
+            r["plot"] = str(plot_scaling(r["scaling"], plot))
+    r["seconds"] = time.perf_counter() - t0
+    r["load_average_end"] = round(os.getloadavg()[0], 2)
+    r["markdown"] = markdown(r)
+    out = Path(out)
+    write_json_atomic(out / "bench.json", r)
+    write_bytes_atomic(out / "bench.md", r["markdown"].encode())
+    return r
