@@ -76,8 +76,11 @@ class RangeUNet(nn.Module):
             skip = skips.pop()
             x = F.interpolate(x, size=skip.shape[-2:], mode="nearest")
             x = block(torch.cat([x, skip], dim=1))
-        pix = x.permute(0, 2, 3, 1)[batch, row, col]  # (N, C) feature of each point's pixel
-        rel_depth = feats[:, 4:5] - img[:, 4][batch, row, col][:, None]
+        # index_select, not advanced indexing: its backward (index_add) is deterministic on
+        # CPU, while that of x[batch, row, col] (index_put with accumulate) is not.
+        flat = (batch * self.height + row) * self.width + col
+        pix = x.permute(0, 2, 3, 1).reshape(-1, x.shape[1]).index_select(0, flat)
+        rel_depth = feats[:, 4:5] - img[:, 4].reshape(-1).index_select(0, flat)[:, None]
         pts = self.point_mlp(torch.cat([feats, rel_depth], dim=1))
         return self.fuse(torch.cat([pix, pts], dim=1))
 

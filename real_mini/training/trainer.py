@@ -341,6 +341,9 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         weight = class_weights(labels_all, num_ids, cfg.class_weight_power).to(cfg.device)
     start = 0
     last = out / "last.pt"
+    if cfg.resume and rank == 0:
+        for stale in out.glob(".*.tmp"):  # half-written files of a killed run, never trusted
+            stale.unlink()
     if cfg.resume and last.exists():
         payload = read_checkpoint(last)
         load_weights(model, payload["state_dict"], str(last))
@@ -393,8 +396,9 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         state = {**meta, "epoch": epoch + 1, "optimizer": opt.state_dict(),
                  "scheduler": sched.state_dict() if sched is not None else {},
                  "torch_rng": torch.get_rng_state()}
-        save_checkpoint(out / f"epoch_{epoch + 1:02d}.pt", model, split, cfg.stage, state)
+        # last.pt first: a kill between the two writes still leaves the newest epoch resumable
         save_checkpoint(last, model, split, cfg.stage, state)
+        save_checkpoint(out / f"epoch_{epoch + 1:02d}.pt", model, split, cfg.stage, state)
     if world_size > 1:
         torch.distributed.barrier()
         torch.distributed.destroy_process_group()
