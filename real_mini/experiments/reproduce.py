@@ -2,9 +2,10 @@
 
 For each world: the OSeg experiments (Tab. 1, Tab. 2, Fig. 3, Fig. 5, Fig. 6)
 and then the incremental-learning ones (Tab. 3 / Tab. 4, and on the nuScenes
-world Tab. 5 and Fig. 7). Results go to ``<out>/`` (``oseg_<world>.*``,
-``il_<world>.*``, ``summary.md``, ``renders/``, and ``runs/`` with every
-checkpoint, reused by the next call, so a second run only evaluates).
+world Tab. 5, Fig. 7 and the open-world loop of discovered objects). Results
+go to ``<out>/`` (``oseg_<world>.*``, ``il_<world>.*``, ``open_world_<world>.*``,
+``summary.md``, ``renders/``, and ``runs/`` with every checkpoint, reused by the
+next call, so a second run only evaluates).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from real_mini.data.formats import write_bytes_atomic
 from real_mini.data.taxonomy import get_split
 from real_mini.errors import ConfigError
 from real_mini.experiments.incremental import il_markdown, run_il
+from real_mini.experiments.open_world import open_world_markdown, run_open_world
 from real_mini.experiments.oseg import oseg_markdown, run_oseg
 
 
@@ -42,6 +44,11 @@ def reproduce(
         il = run_il(result, out, mode, device=device, force=force)
         parts.append(il_markdown(il, get_split(world)))
         timings.append((f"{world} IL", time.time() - t))
+        if len(get_split(world).novel) > 1 and data is None:
+            t = time.time()
+            loop = run_open_world(result, il, out, mode, device=device, force=force)
+            parts.append(open_world_markdown(loop, get_split(world)))
+            timings.append((f"{world} open-world loop", time.time() - t))
     parts += ["### Time per stage", "", "| stage | seconds |", "|---|---|"]
     parts += [f"| {name} | {sec:.0f} |" for name, sec in timings]
     parts.append("")

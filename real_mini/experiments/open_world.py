@@ -1,0 +1,108 @@
+"""The open-world loop (beyond the paper): flag, discover, annotate, learn, repeat.
+
+Starting from M_o, each round
+
+1. flags unknown points on the training scans (Eq. 10, λ_th from the OSeg val split),
+2. groups them into objects (Open3D DBSCAN, :func:`discover_unknowns`),
+3. lets a simulated annotator label only the discovered objects of the class
+   introduced this round (:func:`simulate_annotator`),
+4. runs one REAL incremental step on those labels (``novel_labels``).
+
+The result is compared with the paper's setting, where every novel point of
+the introduced class is labelled (the sequential run of Tab. 5).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
+from real_mini.data.formats import write_bytes_atomic, write_json_atomic
+from real_mini.data.taxonomy import IGNORE, Split, get_split
+from real_mini.evaluation.discovery import (
+    discover_unknowns,
+    discovery_recall,
+    save_labels,
+    simulate_annotator,
+)
+from real_mini.evaluation.evaluate import il_metrics, predict_scan
+from real_mini.experiments.oseg import PROTOCOLS, train_or_reuse
+from real_mini.model.network import load_checkpoint
+from real_mini.training.trainer import TrainConfig
+
+
+def discovery_round(
+    checkpoint: str, data: LidarDataset, split: Split, step: int, threshold: float,
+    eps: float = 0.8, min_points: int = 15, device: str = "cpu",
+) -> tuple[dict[str, np.ndarray], dict]:
+    """Labels of the discovered objects on every scan of ``data`` and how much was found."""
+    model, _ = load_checkpoint(checkpoint, split=split)
+    labels, found, total, n_obj, false_obj, labelled, novel_pts = {}, 0, 0, 0, 0, 0, 0
+    for i in tqdm(range(len(data)), desc=f"discover step {step}", leave=False):
+        scan = data[i]
+        r = predict_scan(model, scan, "real", split.num_old, device)
+        objects = discover_unknowns(scan.xyz, r["score"] >= threshold, r["score"], eps,
+                                    min_points)
+        labels[data.names()[i]] = simulate_annotator(scan, objects, split, step)
+        rec = discovery_recall(scan, objects, split)
+        found, total = found + rec["found"], total + rec["novel_objects"]
+        n_obj, false_obj = n_obj + rec["objects"], false_obj + rec["false_objects"]
+        given = model_labels(scan, split, "incremental", step=step)
+        labelled += int((labels[data.names()[i]] != IGNORE).sum())
+        novel_pts += int((given != IGNORE).sum())
+    stats = {"step": step, "novel_objects": total, "found_objects": found,
+             "discovered_objects": n_obj, "false_objects": false_obj,
+             "labelled_share_of_new_class_points": round(labelled / max(novel_pts, 1), 4)}
+    return labels, stats
+
+
+def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
+                   device: str = "cpu", force: bool = False) -> dict:
+    """The loop over every novel class of a world, next to the all-labels sequential run."""
+    world, root = oseg["world"], Path(oseg["data"])
+    split = get_split(world)
+    proto = PROTOCOLS[mode]
+    out = Path(out)
+    runs = out / "runs" / world
+    train_set, test = open_dataset(root, "train"), open_dataset(root, "test")
+    threshold = oseg["table1"]["real"]["threshold"] or 0.5
+    init, rounds = oseg["checkpoints"]["open-real"], []
+    for k in range(1, len(split.novel) + 1):
+        labels, stats = discovery_round(init, train_set, split, k, threshold, device=device)
+        label_file = save_labels(runs / f"loop-{k}-labels.npz", labels)
+        cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / f"loop-{k}"),
+                          world=world, init=init, step=k, epochs=proto.il_epochs,
+                          batch_size=proto.batch_size, seed=proto.seed, device=device,
+                          novel_labels=str(label_file))
+        init = str(train_or_reuse(cfg, force))
+        model, _ = load_checkpoint(init, split=split)
+        stats["test"] = il_metrics(model, test, split, len(split.novel), device)
+        rounds.append(stats)
+    result = {"world": world, "threshold": threshold, "rounds": rounds,
+              "all_labels": il.get("sequential", [])}
+    write_json_atomic(out / f"open_world_{world}.json", result)
+    write_bytes_atomic(out / f"open_world_{world}.md", open_world_markdown(result, split).encode())
+    return result
+
+
+def open_world_markdown(result: dict, split: Split) -> str:
+    lines = [f"### The open-world loop, {result['world']} world: discovered objects only vs all "
+             "novel labels (test)", "",
+             "| step | class | objects found / novel objects | false objects | labelled share "
+             "| mIoU_novel (discovered) | mIoU_novel (all labels) | mIoU_old (discovered) "
+             "| mIoU_old (all labels) |", "|---|---|---|---|---|---|---|---|---|"]
+    full = {s["step"]: s["test"] for s in result["all_labels"]}
+    for r in result["rounds"]:
+        f = full.get(r["step"], {})
+        lines.append(
+            f"| {r['step']} | {split.novel[r['step'] - 1]} | {r['found_objects']} / "
+            f"{r['novel_objects']} | {r['false_objects']} | "
+            f"{100 * r['labelled_share_of_new_class_points']:.0f} % | "
+            f"{r['test']['miou_novel']:.1f} | {f.get('miou_novel', float('nan')):.1f} | "
+            f"{r['test']['miou_old']:.1f} | {f.get('miou_old', float('nan')):.1f} |")
+    lines += ["", f"λ_th = {result['threshold']:.3f} (from the OSeg val split); mIoU_novel "
+              "averages over all four novel classes, so it climbs as classes are added."]
+    return "\n".join(lines) + "\n"
