@@ -84,7 +84,17 @@ def _train(a: argparse.Namespace) -> None:
 
 
 def _evaluate(a: argparse.Namespace) -> None:
-    from real_mini.evaluation.report import evaluate_oseg
+    from real_mini.evaluation.report import evaluate_il, evaluate_oseg
+
+    if a.incremental:
+        res = evaluate_il(a.data, a.world, a.out, a.incremental, a.max_scans, a.device, a.force)
+        for path, row in res[a.world].items():
+            t = row["test"]
+            print(f"{path}: step {row['step']} test mIoU {t['miou']:.1f} "
+                  f"novel {t['miou_novel']:.1f} old {t['miou_old']:.1f}")
+        return
+    if not a.closed:
+        raise ConfigError("evaluate needs --closed CHECKPOINT (OSeg) or --incremental CKPT...")
 
     result = evaluate_oseg(
         data=a.data, world=a.world, out=a.out, closed=a.closed, open_=a.open, upper=a.upper,
@@ -189,7 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="Tab. 1 metrics of checkpoints: JSON + Markdown")
     e.add_argument("--data", required=True)
     e.add_argument("--world", choices=("kitti", "nuscenes"), default="kitti")
-    e.add_argument("--closed", required=True, help="M_c checkpoint (closed, MSP, ...)")
+    e.add_argument("--closed", help="M_c checkpoint (closed, MSP, ...)")
+    e.add_argument("--incremental", nargs="+", metavar="CKPT",
+                   help="IL checkpoints (or the upper bound): mIoU_old / novel / all")
     e.add_argument("--open", help="M_o checkpoint (REAL)")
     e.add_argument("--upper", help="upper-bound checkpoint")
     e.add_argument("--out", required=True, help="folder for metrics.json and table1.md")

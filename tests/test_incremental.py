@@ -98,3 +98,15 @@ def test_incremental_view_labels_only_the_new_class(nus):
     assert set(np.unique(lab)) <= {IGNORE, NUSCENES_SPLIT.num_old + 2}
     both = model_labels(scan, NUSCENES_SPLIT, "incremental", step=2, known=0)
     assert set(np.unique(both)) <= {IGNORE, 13, 14}
+
+
+def test_evaluate_cli_writes_il_metrics(nus, tmp_path):
+    from real_mini.cli import main
+
+    root, out, m_o = nus
+    s1 = _small(root, out / "cli-s1", "incremental", init=str(m_o), step=1)
+    assert main(["evaluate", "--data", str(root), "--world", "nuscenes", "--incremental",
+                 str(s1), "--out", str(tmp_path)]) == 0
+    row = json.loads((tmp_path / "il_metrics.json").read_text())["nuscenes"][str(s1)]
+    assert row["step"] == 1 and row["method"] == "real"
+    assert {"miou_old", "miou_novel", "miou"} <= set(row["test"])

@@ -45,3 +45,31 @@ def evaluate_oseg(
     write_json_atomic(targets[0], results)
     write_bytes_atomic(targets[1], markdown.encode())
     return {"results": results, "markdown": markdown}
+
+
+def evaluate_il(
+    data: str, world: str, out: str, checkpoints: list[str], max_scans: int | None = None,
+    device: str = "cpu", force: bool = False,
+) -> dict:
+    """IL metrics (Eq. 14) of incremental checkpoints on val and test: ``il_metrics.json``.
+
+    Each checkpoint is scored after the number of novel classes it knows.
+    """
+    from real_mini.evaluation.evaluate import il_metrics
+
+    target = Path(out) / "il_metrics.json"
+    if target.exists() and not force:
+        raise ConfigError(f"{target} exists; pass --force or choose another --out")
+    split = get_split(world)
+    val, test = open_dataset(data, "val"), open_dataset(data, "test")
+    rows = {}
+    for path in checkpoints:
+        model, payload = load_checkpoint(path, split=split)
+        step = model.config.num_promoted if payload["stage"] != "upper" else len(split.novel)
+        rows[path] = {"stage": payload["stage"], "step": step,
+                      "method": payload.get("train_config", {}).get("method"),
+                      "val": il_metrics(model, val, split, step, device, max_scans),
+                      "test": il_metrics(model, test, split, step, device, max_scans)}
+    result = {world: rows}
+    write_json_atomic(target, result)
+    return result
