@@ -5,3 +5,5 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 .venv/bin/ruff check real_mini tests
 .venv/bin/python -m pytest tests "$@"
+# the course: every notebook executed headless (nbval), outputs checked where marked
+.venv/bin/python -m pytest --nbval-lax notebooks/ -p no:cacheprovider

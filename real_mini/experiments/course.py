@@ -58,7 +58,8 @@ def load_or_train(
 
     ``retrain=False`` loads the shipped checkpoint when it exists; otherwise (or
     with ``retrain=True``) the stage is trained into ``<work>/<run name>``, or
-    reused when a finished run of the same config is already there.
+    reused when a finished run of the same config is already there (a run of
+    another config in that scratch folder is deleted and retrained).
     """
     from real_mini.experiments.oseg import train_or_reuse  # heavy imports stay lazy
 
@@ -71,7 +72,8 @@ def load_or_train(
     cfg = TrainConfig(stage=stage, data=str(root), out=str(out / name), init=None if init is None
                       else str(init), model=dict(TINY_MODEL) if stage != "open" else {},
                       **train_kw)
-    path = train_or_reuse(cfg)
+    # the scratch folder: a run made with another config (or an older trainer) is replaced
+    path = train_or_reuse(cfg, force=True)
     return load_checkpoint(path, split=split, stage=stage)[0], path
 
 
@@ -238,7 +240,7 @@ def synthesis_figure(scan: Scan, split: Split, seed: int = 0, p_syn: float = 1.0
     shown = [int(i) for i in np.unique(np.r_[labels, res.labels]) if i != IGNORE]
     legend = legend_for([split.model_classes[i] for i in shown],
                         np.stack([prediction_colors(np.array([i]), split)[0] for i in shown]))
-    fig = panels(images, ["before: training labels (novel class void, grey)",
+    fig = panels(images, ["before: training labels (novel class void = light grey)",
                           f"after: {res.scales.size} car(s) rescaled -> unknown (pink)"],
                  legend=legend)
     return fig, res.scales

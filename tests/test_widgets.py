@@ -1,0 +1,83 @@
+"""The explorer, driven from code as nbval drives it: callbacks, caching, image, metrics."""
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("ipywidgets")
+
+from real_mini.data.dataset import open_dataset  # noqa: E402
+from real_mini.data.taxonomy import get_split  # noqa: E402
+from real_mini.model.network import SENSOR_GEOMETRY, ModelConfig, RealNet  # noqa: E402
+from real_mini.widgets.explorer import (  # noqa: E402
+    COLORINGS,
+    Explorer,
+    explore,
+    png_bytes,
+    threshold_metrics,
+)
+
+
+def _model(split, r: int) -> RealNet:
+    torch.manual_seed(r)
+    cfg = ModelConfig(num_classes=split.num_old, num_redundant=r, widths=(8, 16, 32),
+                      feat_dim=16, **SENSOR_GEOMETRY["kitti"])
+    return RealNet(cfg).eval()
+
+
+@pytest.fixture(scope="module")
+def explorer(tiny_world) -> Explorer:
+    split = get_split("kitti")
+    data = open_dataset(tiny_world, "test")
+    models = {"M_c": _model(split, 0), "M_o": _model(split, 3)}
+    # the numpy renderer: Open3D is covered by test_rendering, and a Filament renderer
+    # created here can abort the pytest process at exit (SIGABRT in its teardown)
+    return explore(data, models, split, width=160, height=100, point_size=2,
+                   backend_name="fallback")
+
+
+def test_threshold_changes_image_and_metrics(explorer):
+    explorer.set(stage="M_o", coloring="open-set", threshold=0.0)
+    img0, text0 = explorer.image.value, explorer.text.value
+    assert explorer.metrics()["recall"] == pytest.approx(1.0)  # everything flagged
+    explorer.set(threshold=1.0)
+    assert explorer.image.value != img0
+    assert explorer.text.value != text0
+    assert "λ_th = 1.00" in explorer.text.value
+    assert explorer.metrics()["recall"] < 1.0
+
+
+def test_observers_fire_on_widget_changes(explorer):
+    n = explorer.renders
+    explorer.threshold.value = 0.37  # as a slider move would
+    assert explorer.renders == n + 1
+    assert "0.37" in explorer.text.value
+    explorer.on_change({"name": "value"})
+    assert explorer.renders == n + 2
+
+
+def test_predictions_cached_per_scan_and_stage(explorer):
+    explorer.set(scan=0, stage="M_c")
+    n = len(explorer.cache)
+    explorer.set(threshold=0.2, azimuth=30, elevation=60, distance=40)
+    assert len(explorer.cache) == n  # sliders never re-run the model
+    explorer.set(scan=1, stage="M_o")
+    assert (1, "M_o") in explorer.cache._store
+
+
+def test_every_coloring_renders(explorer):
+    for c in COLORINGS:
+        explorer.set(coloring=c)
+        assert explorer.image.value[:8] == png_bytes(np.zeros((2, 2, 3), np.uint8))[:8]
+        assert explorer.legend.value
+    with pytest.raises(ValueError):
+        explorer.set(zoom=3)
+
+
+def test_threshold_metrics_match_unknown_prf(explorer):
+    p = explorer.prediction
+    m = threshold_metrics(p, 0.5)
+    keep = p.gt >= 0
+    flagged, unk = p.score[keep] >= 0.5, p.gt[keep] == 0
+    tp = np.sum(flagged & unk)
+    assert m["iou"] == pytest.approx(tp / max(np.sum(flagged | unk), 1))
