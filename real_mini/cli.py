@@ -107,7 +107,8 @@ def _reproduce(a: argparse.Namespace) -> None:
     from real_mini.experiments.reproduce import reproduce
 
     summary = reproduce(out=a.out, mode="full" if a.full else "quick", worlds=a.worlds,
-                        data=a.data, format=a.format, device=a.device, force=a.force)
+                        data=a.data, format=a.format, device=a.device, force=a.force,
+                        ship_to=a.ship)
     print(summary)
 
 
@@ -226,6 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--format", choices=("semantickitti", "nuscenes"))
     q.add_argument("--device", default="cpu")
     q.add_argument("--force", action="store_true", help="retrain runs whose config changed")
+    q.add_argument("--ship", metavar="DIR",
+                   help="also copy M_c / M_o of each world here with their check metrics")
     q.set_defaults(func=_reproduce)
 
     b = sub.add_parser("bench", help="measure speed and memory against the budgets")

@@ -26,7 +26,7 @@ from real_mini.rendering.camera import Camera
 from real_mini.rendering.colors import score_colors
 from real_mini.rendering.figures import legend_for, panels
 from real_mini.rendering.renderer import render_points, scan_colors
-from real_mini.rendering.views import focus_camera
+from real_mini.rendering.views import focus_camera, prediction_panels
 from real_mini.training.losses import calibration_loss
 from real_mini.training.synthesis import synthesize_unknowns
 from real_mini.training.trainer import TrainConfig
@@ -44,10 +44,11 @@ RENDER_SIZE = {"width": 960, "height": 600}
 
 
 def tiny_world(out: str | Path | None = None, sizes: dict[str, int] | None = None,
-               seed: int = 0) -> Path:
-    """Generate (or reuse) a small KITTI-like world for live training."""
-    out = Path(out) if out is not None else WORK / "world"
-    return generate_world("kitti", out, sizes or TINY_SIZES, seed=seed, progress=False)
+               seed: int = 0, world: str = "kitti") -> Path:
+    """Generate (or reuse) a small KITTI-like (or nuScenes-like) world for live training."""
+    default = WORK / ("world" if world == "kitti" else f"world_{world}")
+    out = Path(out) if out is not None else default
+    return generate_world(world, out, sizes or TINY_SIZES, seed=seed, progress=False)
 
 
 def load_or_train(
@@ -56,7 +57,8 @@ def load_or_train(
 ) -> tuple[RealNet, Path]:
     """A shipped checkpoint (``data_samples/checkpoints/kitti_<stage>.pt``) or a live run.
 
-    ``retrain=False`` loads the shipped checkpoint when it exists; otherwise (or
+    ``retrain=False`` loads the shipped checkpoint when it exists (only M_c and M_o of
+    the KITTI world are shipped); otherwise (or
     with ``retrain=True``) the stage is trained into ``<work>/<run name>``, or
     reused when a finished run of the same config is already there (a run of
     another config in that scratch folder is deleted and retrained).
@@ -64,7 +66,8 @@ def load_or_train(
     from real_mini.experiments.oseg import train_or_reuse  # heavy imports stay lazy
 
     shipped = CHECKPOINTS / f"kitti_{stage}.pt"
-    if not retrain and shipped.is_file():
+    course_stage = stage in ("closed", "open") and train_kw.get("world", "kitti") == "kitti"
+    if not retrain and course_stage and shipped.is_file():
         print(f"loading the shipped checkpoint {shipped.relative_to(REPO)}")
         return load_checkpoint(shipped, split=split, stage=stage)[0], shipped
     name = train_kw.pop("name", stage)
@@ -251,3 +254,249 @@ def orbit_around(xyz: np.ndarray, mask: np.ndarray, distance: float = 24.0) -> C
     c = xyz[mask].mean(0) if mask.any() else np.zeros(3)
     az = math.degrees(math.atan2(-c[1], -c[0]))
     return Camera.orbit(az, 32.0, distance, center=tuple(float(v) for v in c))
+
+
+# ------------------------------------------------------------------ notebook 4
+def closed_predictions_figure(models: dict[str, RealNet], scan: Scan, split: Split,
+                              step: int) -> Figure:
+    """Ground truth (``step`` novel classes known) | each model's closed-set prediction (Eq. 14)."""
+    gt = model_labels(scan, split, "eval", step=step)
+    preds = [predict_scan(m, scan, "closed", split.num_old)["pred"] for m in models.values()]
+    cam = focus_camera(scan.xyz, model_labels(scan, split, "eval") == UNKNOWN, distance=30.0)
+    return prediction_panels(scan.xyz, [gt, *preds], ["ground truth",
+                             *[f"{name} prediction" for name in models]], split, camera=cam,
+                             **RENDER_SIZE)
+
+
+def pseudo_label_figure(teacher: RealNet, scan: Scan, split: Split, step: int = 1,
+                        threshold: float | None = None) -> tuple[Figure, dict]:
+    """Eq. 11-12 on one scan: GT of the new class only | pseudo labels of M_o | merged.
+
+    Returns the figure and, per panel, the share of the scan's points that carry a label.
+    """
+    from real_mini.training.incremental import pseudo_labels
+
+    given = model_labels(scan, split, "incremental", step=step)
+    nothing = np.full(len(scan), IGNORE, dtype=np.int64)
+    pseudo = pseudo_labels(teacher, scan, split, step, 0, threshold, given=nothing)
+    merged = pseudo_labels(teacher, scan, split, step, 0, threshold)
+    cam = focus_camera(scan.xyz, given != IGNORE, distance=30.0)
+    fig = prediction_panels(scan.xyz, [given, pseudo, merged],
+                            ["given: labels of the new class only (Y_nv)",
+                             "pseudo labels from M_o (pY_old, Eq. 12)",
+                             "merged Y_nm = pY_old ∪ Y_nv (Eq. 11)"], split, camera=cam,
+                            **RENDER_SIZE)
+    shares = {k: round(float((v != IGNORE).mean()), 3)
+              for k, v in (("given", given), ("pseudo", pseudo), ("merged", merged))}
+    return fig, shares
+
+
+def il_table(models: dict[str, RealNet], data: LidarDataset, split: Split, step: int
+             ) -> dict[str, dict]:
+    """mIoU / mIoU_novel / mIoU_old (Eq. 14, Tab. 3) of each model, rounded to 0.1."""
+    from real_mini.evaluation.evaluate import il_metrics
+
+    out = {}
+    for name, model in models.items():
+        m = il_metrics(model, data, split, step)
+        out[name] = {k: round(float(m[k]), 1) for k in ("miou", "miou_novel", "miou_old")}
+    return out
+
+
+def pseudo_label_sweep(teacher: RealNet, data: LidarDataset, split: Split,
+                       thresholds: list[float | None], step: int = 1) -> dict:
+    """Coverage and accuracy of the merged labels (Eq. 11) per confidence threshold.
+
+    Coverage: share of labelled points that get a training label; accuracy: how
+    often that label is right (the new class's GT is always right). No training.
+    """
+    from real_mini.training.incremental import pseudo_labels
+    from real_mini.training.trainer import pseudo_label_quality
+
+    scans = [data[i] for i in range(len(data))]
+    return {th: pseudo_label_quality(scans, [pseudo_labels(teacher, s, split, step, 0, th)
+                                             for s in scans], split, step)
+            for th in thresholds}
+
+
+@torch.no_grad()
+def synthetic_unknown_auroc(models: dict[str, RealNet], data: LidarDataset, split: Split,
+                            step: int, seed: int = 0) -> dict[str, float]:
+    """AUROC (%) of each model's unknown probability on objects none of its classes describe.
+
+    Every K_syn instance (cars) of the scans is rescaled into an unknown object
+    (Sec. 4.2, p_syn = 1, seeded); the unknown column of Eq. 2 should rank its
+    points above those of the known classes.
+    """
+    out: dict[str, list] = {name: [[], []] for name in models}
+    for i in range(len(data)):
+        scan = data[i]
+        labels = model_labels(scan, split, "eval", step=step)
+        res = synthesize_unknowns(scan.points, labels, scan.instance,
+                                  split.model_ids(split.k_syn), np.random.default_rng([seed, i]),
+                                  p_syn=1.0)
+        keep = res.labels != IGNORE
+        pts = torch.from_numpy(np.ascontiguousarray(res.points, dtype=np.float32))
+        batch = torch.zeros(len(pts), dtype=torch.long)
+        for name, model in models.items():
+            prob = F.softmax(model.eval().logits_open(model(pts, batch, 1)), 1)[:, UNKNOWN]
+            out[name][0].append(res.mask[keep])
+            out[name][1].append(prob.numpy()[keep])
+    return {name: round(100 * open_set_metrics(np.concatenate(t), np.concatenate(s))["auroc"], 1)
+            for name, (t, s) in out.items()}
+
+
+# ------------------------------------------------------------------ notebook 5
+def object_table(scan: Scan, objects: list, split: Split) -> list[dict]:
+    """One row per discovered object: points, box size / centroid, mean score, majority GT class."""
+    truth = model_labels(scan, split, "eval", step=len(split.novel))
+    rows = []
+    for k, obj in enumerate(objects):
+        lab = truth[obj.indices]
+        lab = lab[lab != IGNORE]
+        major = int(np.bincount(lab).argmax()) if lab.size else IGNORE
+        rows.append({"id": k, "points": len(obj.indices),
+                     "size_m": tuple(round(float(v), 1) for v in obj.size),
+                     "centroid_m": tuple(round(float(v), 1) for v in obj.centroid),
+                     "mean_score": round(obj.score, 3),
+                     "gt_class": split.model_classes[major] if major != IGNORE else "void",
+                     "gt_share": round(float((lab == major).mean()), 2) if lab.size else 0.0})
+    return rows
+
+
+def box_edges(box_min: np.ndarray, box_max: np.ndarray, per_edge: int = 60) -> np.ndarray:
+    """Points along the 12 edges of an axis-aligned box (to render it as a point cloud)."""
+    corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    t = np.linspace(0.0, 1.0, per_edge)[:, None]
+    edges = [(a, b) for a in range(8) for b in range(a + 1, 8)
+             if np.abs(corners[a] - corners[b]).sum() == 1]
+    unit = np.concatenate([corners[a] + t * (corners[b] - corners[a]) for a, b in edges])
+    return box_min + unit * (box_max - box_min)
+
+
+def discovery_figure(scan: Scan, objects: list, open_pred: np.ndarray, split: Split,
+                     step: int) -> Figure:
+    """The discovered objects: rendered with their boxes (black edges), and from above.
+
+    Left: ground truth (novel pink); middle: M_o's open-set prediction (Eq. 10);
+    right: bird's-eye view with every box, green when the annotator labels it
+    as the class of this ``step``, orange when it is something else.
+    """
+    from matplotlib.patches import Rectangle
+
+    gt = model_labels(scan, split, "eval")
+    edges = np.concatenate([box_edges(o.box_min, o.box_max) for o in objects]) if objects \
+        else np.zeros((0, 3))
+    xyz = np.concatenate([scan.xyz, edges])
+    black = np.zeros((len(edges), 3), np.uint8)
+    cam = focus_camera(scan.xyz, gt == UNKNOWN, distance=45.0, elevation=45.0)
+    images = [render_points(xyz, np.concatenate([prediction_colors(lab, split), black]), cam,
+                            point_size=3.0, **RENDER_SIZE) for lab in (gt, open_pred)]
+    shown = [int(i) for i in np.unique(np.r_[gt, open_pred]) if i != IGNORE]
+    legend = legend_for([split.model_classes[i] for i in shown],
+                        np.stack([prediction_colors(np.array([i]), split)[0] for i in shown]))
+    fig = panels([*images, np.full_like(images[0], 255)],
+                 ["ground truth (novel = pink) + discovered boxes",
+                  "open-set M_o (unknown = pink) + discovered boxes",
+                  "bird's-eye view: green = labelled by the annotator"], legend=legend)
+    ax = fig.axes[2]
+    ax.clear()
+    new = model_labels(scan, split, "incremental", step=step)
+    ax.scatter(scan.xyz[:, 0], scan.xyz[:, 1], s=0.2, c="0.75", rasterized=True)
+    flagged = open_pred == UNKNOWN
+    ax.scatter(scan.xyz[flagged, 0], scan.xyz[flagged, 1], s=1.0, c="#ff3d63")
+    for k, o in enumerate(objects):
+        lab = new[o.indices]
+        ok = (lab != IGNORE).mean() >= 0.5
+        ax.add_patch(Rectangle(tuple(o.box_min[:2]), *o.size[:2], fill=False, lw=1.5,
+                               ec="green" if ok else "darkorange"))
+        ax.annotate(str(k), tuple(o.box_max[:2]), fontsize=9)
+    c = scan.xyz[gt == UNKNOWN].mean(0) if (gt == UNKNOWN).any() else np.zeros(3)
+    ax.set_xlim(c[0] - 25, c[0] + 25)
+    ax.set_ylim(c[1] - 16, c[1] + 16)
+    ax.set_aspect("equal")
+    ax.set_title("bird's-eye view: green = labelled by the annotator, orange = not", fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    return fig
+
+
+def open_world_loop(root: Path, init: str | Path, split: Split, threshold: float, steps: int,
+                    labels: str = "discovered", work: str | Path | None = None,
+                    **train_kw) -> list[dict]:
+    """``steps`` rounds of discover -> annotate -> REAL IL step, each from the previous model.
+
+    ``labels="discovered"``: the simulated annotator labels only the objects that
+    DBSCAN finds among the flagged points (:func:`discovery_round`, saved with
+    :func:`save_labels` and passed as ``novel_labels``); ``labels="all"``: every
+    point of the new class is labelled (the paper's assumption). Each round
+    reports the discovery counts and the test metrics (mIoU_novel over all
+    novel classes, so it climbs as classes are added, as in Tab. 5).
+    """
+    from real_mini.data.dataset import open_dataset
+    from real_mini.evaluation.discovery import save_labels
+    from real_mini.evaluation.evaluate import il_metrics
+    from real_mini.experiments.open_world import discovery_round
+
+    work = Path(work) if work is not None else WORK / f"runs_{split.taxonomy.name}"
+    train, test = open_dataset(root, "train"), open_dataset(root, "test")
+    rounds, ckpt = [], str(init)
+    for k in range(1, steps + 1):
+        stats: dict = {"step": k, "class": split.novel[k - 1]}
+        extra = {}
+        if labels == "discovered":
+            found, counts = discovery_round(ckpt, train, split, k, threshold)
+            stats.update(counts)
+            extra["novel_labels"] = str(save_labels(work / f"loop-{k}-labels.npz", found))
+        model, path = load_or_train("incremental", root, init=ckpt, split=split, work=work,
+                                    name=f"loop-{labels}-{k}", world=split.taxonomy.name,
+                                    step=k, method="real", **extra, **train_kw)
+        ckpt = str(path)
+        m = il_metrics(model, test, split, len(split.novel))
+        stats["test"] = {key: round(float(m[key]), 1) for key in ("miou", "miou_novel",
+                                                                   "miou_old")}
+        stats["iou"] = m["iou"]
+        stats["model"], stats["checkpoint"] = model, ckpt
+        rounds.append(stats)
+    return rounds
+
+
+def loop_strip(scan: Scan, split: Split, m_c: RealNet, m_o: RealNet, steps: list[dict],
+               threshold: float) -> Figure:
+    """Paper Fig. 7: GT | closed-set M_c | open-set M_o | after each IL step, unknown pink."""
+    from real_mini.evaluation.evaluate import predict_open
+
+    gt = model_labels(scan, split, "eval", step=len(split.novel))
+    labels = [gt, predict_scan(m_c, scan, "msp", split.num_old)["pred"]]
+    titles = ["ground truth (all classes)", "closed-set M_c", "open-set M_o (unknown pink)"]
+    for model in [m_o] + [s["model"] for s in steps]:
+        r = predict_scan(model, scan, "real", split.num_old)
+        labels.append(predict_open(r["pred"], r["score"], threshold))
+    titles += [f"step {s['step']}: + {s['class']}" for s in steps]
+    cam = focus_camera(scan.xyz, model_labels(scan, split, "eval") == UNKNOWN, distance=40.0,
+                       elevation=40.0)
+    return prediction_panels(scan.xyz, labels, titles, split, camera=cam, **RENDER_SIZE)
+
+
+def loop_plot(closed_row: dict, runs: dict[str, list[dict]], split: Split) -> Figure:
+    """mIoU_old and mIoU_novel (test) after each step, one line style per labelling regime."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure(figsize=(6.0, 3.8), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    for (name, rounds), style in zip(runs.items(), ("-", "--"), strict=False):
+        x = list(range(len(rounds) + 1))
+        for key, marker, color in (("miou_old", "o", "tab:blue"),
+                                   ("miou_novel", "s", "tab:red")):
+            ax.plot(x, [closed_row[key]] + [r["test"][key] for r in rounds], ls=style,
+                    marker=marker, color=color, label=f"{key}, {name}")
+    ticks = ["M_c"] + [f"+{split.novel[k]}" for k in range(max(len(r) for r in runs.values()))]
+    ax.set_xticks(range(len(ticks)), ticks, rotation=15, fontsize=8)
+    ax.set_ylabel("% on the test split")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"the open-world loop, {split.taxonomy.name} world")
+    fig.tight_layout()
+    return fig

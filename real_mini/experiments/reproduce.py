@@ -19,12 +19,13 @@ from real_mini.errors import ConfigError
 from real_mini.experiments.incremental import il_markdown, run_il
 from real_mini.experiments.open_world import open_world_markdown, run_open_world
 from real_mini.experiments.oseg import oseg_markdown, run_oseg
+from real_mini.experiments.ship import ship
 
 
 def reproduce(
     out: str = "results", mode: str = "quick", worlds: list[str] | None = None,
     data: str | None = None, format: str | None = None, device: str = "cpu",
-    force: bool = False,
+    force: bool = False, ship_to: str | None = None,
 ) -> str:
     """Run the experiments; returns the Markdown summary (also written to ``<out>/summary.md``)."""
     worlds = list(worlds or ["kitti", "nuscenes"])
@@ -42,6 +43,9 @@ def reproduce(
         timings.append((f"{world} OSeg", time.time() - t))
         t = time.time()
         il = run_il(result, out, mode, device=device, force=force)
+        if ship_to and data is None:
+            ship({"closed": result["checkpoints"]["closed"],
+                  "open": result["checkpoints"]["open-real"]}, world, ship_to)
         parts.append(il_markdown(il, get_split(world)))
         timings.append((f"{world} IL", time.time() - t))
         if len(get_split(world).novel) > 1 and data is None:

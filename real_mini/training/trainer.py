@@ -313,8 +313,9 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         net = torch.nn.parallel.DistributedDataParallel(model)
     lr = cfg.lr if cfg.lr is not None else (2e-3 if cfg.stage in ("closed", "upper") else 1e-3)
     opt = torch.optim.Adam(params, lr=lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs) if (
-        cfg.stage in ("closed", "upper")) else None
+    # cosine decay in every stage: fine-tuning a converged M_c at a constant 1e-3 cost
+    # 4.5 points of mIoU_old in 3 epochs (measured on the KITTI world)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs)
     cached_labels: dict[int, np.ndarray] = {}
     meta_extra: dict = {}
     given = _given_labels(cfg, data, n_scans)
@@ -348,8 +349,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         payload = read_checkpoint(last)
         load_weights(model, payload["state_dict"], str(last))
         opt.load_state_dict(payload["optimizer"])
-        if sched is not None:
-            sched.load_state_dict(payload["scheduler"])
+        sched.load_state_dict(payload["scheduler"])
         start = int(payload["epoch"])
         torch.set_rng_state(payload["torch_rng"])
     log_path = out / "train_log.jsonl"
@@ -382,8 +382,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
             for k, v in parts.items():
                 sums[k] = sums.get(k, 0.0) + v
             bar.set_postfix(loss=f"{parts['loss']:.3f}")
-        if sched is not None:
-            sched.step()
+        sched.step()
         if rank > 0:
             continue  # rank 0 logs and checkpoints; the weights are the same on every rank
         means = {k: v / max(len(batches), 1) for k, v in sums.items()}
@@ -394,7 +393,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         with open(log_path, "a") as fh:
             fh.write(json.dumps(line) + "\n")
         state = {**meta, "epoch": epoch + 1, "optimizer": opt.state_dict(),
-                 "scheduler": sched.state_dict() if sched is not None else {},
+                 "scheduler": sched.state_dict(),
                  "torch_rng": torch.get_rng_state()}
         # last.pt first: a kill between the two writes still leaves the newest epoch resumable
         save_checkpoint(last, model, split, cfg.stage, state)
