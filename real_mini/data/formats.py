@@ -42,16 +42,26 @@ NUSCENES_VERSION = "v1.0-realmini"
 
 
 # ---------------------------------------------------------------- atomic I/O
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temp path beside ``path``; rename it over ``path`` only on success."""
+    """Yield a temp path beside ``path``; on success it is flushed to disk and renamed
+    over ``path`` in one ``os.replace``, so no reader ever sees a half-written file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600 files; use the usual permissions
     os.close(fd)
     tmp = Path(tmp)
     try:
         yield tmp
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     finally:
         if tmp.exists():

@@ -8,10 +8,8 @@ still shows a returned :class:`~matplotlib.figure.Figure` inline.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -108,35 +106,17 @@ def save_png(fig_or_array: Figure | np.ndarray, path: str | os.PathLike, dpi: in
     ``path`` in one ``os.replace``, so a reader (a notebook, a web server,
     a crashed run) never sees a half-written image. Parent folders are created.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        # mkstemp makes the file 0600; give the PNG the usual umask permissions
-        os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as f:
-            if isinstance(fig_or_array, Figure):
-                fig_or_array.savefig(f, format="png", dpi=dpi or fig_or_array.dpi,
-                                     facecolor="white")
-            else:
-                from PIL import Image
+    from real_mini.data.formats import atomic_path
 
-                arr = np.asarray(fig_or_array)
-                if arr.dtype != np.uint8:
-                    raise ValueError(f"images must be uint8 to be saved, got {arr.dtype}")
-                Image.fromarray(arr).save(f, format="PNG")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return path
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        if isinstance(fig_or_array, Figure):
+            fig_or_array.savefig(f, format="png", dpi=dpi or fig_or_array.dpi,
+                                 facecolor="white")
+        else:
+            from PIL import Image
 
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+            arr = np.asarray(fig_or_array)
+            if arr.dtype != np.uint8:
+                raise ValueError(f"images must be uint8 to be saved, got {arr.dtype}")
+            Image.fromarray(arr).save(f, format="PNG")
+    return Path(path)
