@@ -113,10 +113,15 @@ def _reproduce(a: argparse.Namespace) -> None:
 
 
 def _figures(a: argparse.Namespace) -> None:
-    from real_mini.experiments.figures import foundation_figures
+    from real_mini.experiments.figures import experiment_figures, foundation_figures
     from real_mini.rendering import backend
 
-    for path in foundation_figures(a.out, seed=a.seed):
+    paths = foundation_figures(a.out, seed=a.seed)
+    if a.results:
+        if not Path(a.results).is_dir():
+            raise ConfigError(f"{a.results}: no such folder; run `real-mini reproduce` first")
+        paths += experiment_figures(a.results, a.out)
+    for path in paths:
         print(f"wrote {path}")
     print(f"renderer: {backend()}")
 
@@ -214,6 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     f = sub.add_parser("figures", help="regenerate the figures of renders/ (headless)")
     f.add_argument("--out", default="renders")
     f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--results", help="a `reproduce` output folder: also redraw its figures")
     f.set_defaults(func=_figures)
 
     q = sub.add_parser("reproduce", help="train, evaluate and draw every experiment table")

@@ -389,7 +389,11 @@ def discovery_figure(scan: Scan, objects: list, open_pred: np.ndarray, split: Sp
         else np.zeros((0, 3))
     xyz = np.concatenate([scan.xyz, edges])
     black = np.zeros((len(edges), 3), np.uint8)
-    cam = focus_camera(scan.xyz, gt == UNKNOWN, distance=45.0, elevation=45.0)
+    inside = np.zeros(len(scan), bool)
+    for o in objects:
+        inside[o.indices] = True
+    cam = focus_camera(scan.xyz, inside if inside.any() else gt == UNKNOWN, distance=40.0,
+                       elevation=55.0)
     images = [render_points(xyz, np.concatenate([prediction_colors(lab, split), black]), cam,
                             point_size=3.0, **RENDER_SIZE) for lab in (gt, open_pred)]
     shown = [int(i) for i in np.unique(np.r_[gt, open_pred]) if i != IGNORE]
@@ -411,11 +415,13 @@ def discovery_figure(scan: Scan, objects: list, open_pred: np.ndarray, split: Sp
         ax.add_patch(Rectangle(tuple(o.box_min[:2]), *o.size[:2], fill=False, lw=1.5,
                                ec="green" if ok else "darkorange"))
         ax.annotate(str(k), tuple(o.box_max[:2]), fontsize=9)
-    c = scan.xyz[gt == UNKNOWN].mean(0) if (gt == UNKNOWN).any() else np.zeros(3)
-    ax.set_xlim(c[0] - 25, c[0] + 25)
-    ax.set_ylim(c[1] - 16, c[1] + 16)
+    lo = np.min([o.box_min[:2] for o in objects] + [np.full(2, -15.0)], axis=0) - 3.0
+    hi = np.max([o.box_max[:2] for o in objects] + [np.full(2, 15.0)], axis=0) + 3.0
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
-    ax.set_title("bird's-eye view: green = labelled by the annotator, orange = not", fontsize=9)
+    ax.set_title("bird's-eye view (pink: flagged points); box green = labelled by the\n"
+                 "annotator this step, orange = not", fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     return fig

@@ -58,3 +58,21 @@ def foundation_figures(out: str | Path = "renders", seed: int = 0) -> list[Path]
                  colorbar=scan_colors(kitti, SEMANTIC_KITTI, "remission")[1])
     written.append(save_png(fig, out / "remission.png"))
     return written
+
+
+def experiment_figures(results: str | Path, out: str | Path = "renders",
+                       device: str = "cpu") -> list[Path]:
+    """Redraw the OSeg / IL figures of a ``real-mini reproduce`` folder from its checkpoints."""
+    import json
+
+    from real_mini.experiments.incremental import il_figures
+    from real_mini.experiments.oseg import oseg_figures
+
+    results, written = Path(results), []
+    for path in sorted(results.glob("oseg_*.json")):
+        oseg = json.loads(path.read_text())
+        written += oseg_figures(oseg, Path(out), device)
+        il_path = results / f"il_{oseg['world']}.json"
+        if il_path.is_file():
+            written += il_figures(json.loads(il_path.read_text()), oseg, Path(out), device)
+    return written

@@ -79,12 +79,23 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
             steps.append({"step": k, "checkpoint": init,
                           "test": il_metrics(model, test, split, n, device)})
         result["sequential"] = steps
-        figs = out / "renders"
-        save_png(sequential_plot(steps, table, split), figs / f"fig7_sequential_{world}.png")
-        render_strip(result, oseg, split, test, figs / f"fig1_open_world_{world}.png", device)
+        il_figures(result, oseg, out / "renders", device)
     write_json_atomic(out / f"il_{world}.json", result)
     write_bytes_atomic(out / f"il_{world}.md", il_markdown(result, split).encode())
     return result
+
+
+def il_figures(result: dict, oseg: dict, figs: Path, device: str = "cpu") -> list[Path]:
+    """Fig. 7 (mIoU per step) and the GT | closed | open | REAL_k strip, from checkpoints."""
+    if "sequential" not in result:
+        return []
+    split = get_split(result["world"])
+    test = open_dataset(oseg["data"], "test")
+    world = result["world"]
+    return [save_png(sequential_plot(result["sequential"], result["table"], split),
+                     figs / f"fig7_sequential_{world}.png"),
+            render_strip(result, oseg, split, test, figs / f"fig1_open_world_{world}.png",
+                         device)]
 
 
 def sequential_plot(steps: list[dict], table: dict, split: Split) -> Figure:

@@ -173,28 +173,51 @@ def run_oseg(
         variants[f"{param}={DEFAULTS[param]:g}"] = variants["real"]
     timings["evaluate"] = time.time() - t0
 
-    t0 = time.time()
-    figs = out / "renders"
-    scores = {m: _subsample(collected[m]) for m in ("msp", "maxlogit", "mcdropout", "real",
-                                                    "upper")}
-    save_png(score_histograms({"msp": scores["msp"], "real": scores["real"]}),
-             figs / f"fig3_scores_{world}.png")
-    save_png(pr_roc_curves(scores), figs / f"pr_roc_{world}.png")
-    if sweeps:
-        points = {p: [(v, variants[f"{p}={v:g}"]) for v in vals] for p, vals in sweeps.items()}
-        save_png(sweep_plot(points), figs / f"fig5_sweeps_{world}.png")
-    m_o, _ = load_checkpoint(open_ckpts["real"], split=split, stage="open")
-    render_comparison(m_c, m_o, test, split, rows, figs / f"fig6_open_vs_closed_{world}.png",
-                      device)
-    timings["figures"] = time.time() - t0
-
     result = {"world": world, "mode": mode, "data": str(root), "table1": rows,
               "checkpoints": {"closed": str(closed), "upper": str(upper),
                               **{f"open-{k}": str(v) for k, v in open_ckpts.items()}},
-              "variants": variants, "timings_s": {k: round(v, 1) for k, v in timings.items()}}
+              "variants": variants}
+    t0 = time.time()
+    oseg_figures(result, out / "renders", device, collected)
+    timings["figures"] = time.time() - t0
+    result["timings_s"] = {k: round(v, 1) for k, v in timings.items()}
     write_json_atomic(out / f"oseg_{world}.json", result)
     write_bytes_atomic(out / f"oseg_{world}.md", oseg_markdown(result).encode())
     return result
+
+
+def oseg_figures(result: dict, figs: Path, device: str = "cpu",
+                 collected: dict | None = None) -> list[Path]:
+    """Fig. 3, PR / ROC, Fig. 5 and Fig. 6 of one world from its result and checkpoints.
+
+    ``collected`` (test-split scores per method) is recomputed when not given,
+    so ``real-mini figures --results DIR`` redraws everything from checkpoints.
+    """
+    world, rows, ck = result["world"], result["table1"], result["checkpoints"]
+    split = get_split(world)
+    test = open_dataset(result["data"], "test")
+    models = {"closed": ck["closed"], "real": ck["open-real"], "upper": ck["upper"]}
+    m_c, _ = load_checkpoint(ck["closed"], split=split)
+    m_o, _ = load_checkpoint(ck["open-real"], split=split)
+    if collected is None:
+        collected = {}
+        for method in ("msp", "maxlogit", "mcdropout", "real", "upper"):
+            model = m_o if method == "real" else (m_c if method != "upper" else
+                                                  load_checkpoint(models["upper"])[0])
+            collected[method] = collect(model, test, split, method, device)
+    scores = {m: _subsample(collected[m]) for m in ("msp", "maxlogit", "mcdropout", "real",
+                                                    "upper")}
+    written = [save_png(score_histograms({"msp": scores["msp"], "real": scores["real"]}),
+                        figs / f"fig3_scores_{world}.png"),
+               save_png(pr_roc_curves(scores), figs / f"pr_roc_{world}.png")]
+    sweep_keys = sorted({k.split("=")[0] for k in result["variants"] if "=" in k})
+    if sweep_keys:
+        points = {p: [(float(k.split("=")[1]), v) for k, v in result["variants"].items()
+                      if k.startswith(p + "=")] for p in sweep_keys}
+        written.append(save_png(sweep_plot(points), figs / f"fig5_sweeps_{world}.png"))
+    written.append(render_comparison(m_c, m_o, test, split, rows,
+                                     figs / f"fig6_open_vs_closed_{world}.png", device))
+    return written
 
 
 def render_comparison(m_c, m_o, test: LidarDataset, split: Split, rows: dict, path: Path,
