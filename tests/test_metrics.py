@@ -75,3 +75,8 @@ def test_threshold_picking_and_prf():
 def test_degenerate_inputs_give_nan():
     m = open_set_metrics(np.zeros(5, bool), np.arange(5.0))
     assert all(np.isnan(v) for v in m.values())
+
+
+def test_out_of_range_predictions_are_refused_not_folded_into_other_rows():
+    with pytest.raises(ValueError, match="predictions must be in"):
+        confusion_matrix(np.array([0, 1]), np.array([0, 2]), 2)

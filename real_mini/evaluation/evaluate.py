@@ -119,7 +119,8 @@ def oseg_metrics(c: Collected, split: Split, method: str, threshold: float | Non
     k = 1 + split.num_old
     old_ids = list(range(1, k))
     # closed-set mIoU_old on the old-class points (Eq. 9)
-    pred = np.minimum(c.pred, k - 1) if method != "upper" else c.pred
+    # the upper bound also predicts the novel classes: on old-class points that is a miss
+    pred = np.where(c.pred >= k, UNKNOWN, c.pred)
     conf_closed = confusion_matrix(np.where(is_unknown, IGNORE, c.target), pred, k)
     row = {"miou_old": 100 * miou(conf_closed, old_ids)}
     if method == "closed":
@@ -197,7 +198,7 @@ def il_metrics(
         target = model_labels(scan, split, "eval", step=step)
         out, _, _ = forward_scan(model.eval(), scan, device)
         pred = (model.logits_closed(out).argmax(1) + 1).cpu().numpy()
-        pred = np.minimum(pred, k - 1)  # an upper-bound model may know more classes
+        pred = np.where(pred >= k, UNKNOWN, pred)  # a class not scored yet is a miss
         conf += confusion_matrix(np.where(target == UNKNOWN, IGNORE, target), pred, k)
     old = list(range(1, 1 + split.num_old))
     novel = list(range(1 + split.num_old, k))

@@ -19,6 +19,8 @@ import numpy as np
 def confusion_matrix(target: np.ndarray, pred: np.ndarray, num_classes: int) -> np.ndarray:
     """(K, K) counts, rows = ground truth, columns = prediction; negative targets skipped."""
     valid = (target >= 0) & (target < num_classes)
+    if pred[valid].size and (pred[valid].min() < 0 or pred[valid].max() >= num_classes):
+        raise ValueError(f"predictions must be in 0..{num_classes - 1}; map other ids first")
     idx = target[valid].astype(np.int64) * num_classes + pred[valid].astype(np.int64)
     return np.bincount(idx, minlength=num_classes**2).reshape(num_classes, num_classes)
 
