@@ -61,8 +61,8 @@ DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
                       il_epochs=3),
-    "full": Protocol({"train": 60, "val": 10, "test": 16}, 24, 6, 24, sweeps=SWEEPS,
-                     il_epochs=5),
+    "full": Protocol({"train": 60, "val": 10, "test": 16}, 16, 4, 16, sweeps=SWEEPS,
+                     il_epochs=4),
 }
 
 
