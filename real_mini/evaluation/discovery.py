@@ -87,9 +87,12 @@ def simulate_annotator(
     return out
 
 
-def discovery_recall(scan: Scan, objects: list[UnknownObject], split: Split) -> dict:
-    """Share of novel instances (and points) that a discovered object touches."""
-    truth = model_labels(scan, split, "eval")
+def discovery_recall(
+    scan: Scan, objects: list[UnknownObject], split: Split, known: int = 0
+) -> dict:
+    """Novel instances of the classes still unknown (after ``known`` learned ones) that a
+    discovered object touches, and how many objects are mostly something else."""
+    truth = model_labels(scan, split, "eval", step=known)
     novel = truth == UNKNOWN
     instance = scan.instance if scan.instance is not None else np.zeros(len(scan), np.uint32)
     all_inst = set(np.unique(instance[novel & (instance > 0)]).tolist())

@@ -98,19 +98,32 @@ class Collected:
 
 def collect(
     model: RealNet, data: LidarDataset, split: Split, method: str, device: str = "cpu",
-    max_scans: int | None = None, desc: str = "",
+    max_scans: int | None = None, desc: str = "", step: int = 0,
 ) -> Collected:
+    """Per-point targets, predictions and scores; ``step`` novel classes count as known."""
     n = len(data) if max_scans is None else min(max_scans, len(data))
     targets, preds, scores = [], [], []
     for i in tqdm(range(n), desc=desc or f"eval {method}", leave=False):
         scan = data[i]
-        t = model_labels(scan, split, "eval", step=0)
+        t = model_labels(scan, split, "eval", step=step)
         r = predict_scan(model, scan, method, split.num_old, device)
         keep = t != IGNORE
         targets.append(t[keep])
         preds.append(r["pred"][keep])
         scores.append(r["score"][keep])
     return Collected(np.concatenate(targets), np.concatenate(preds), np.concatenate(scores))
+
+
+def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device: str = "cpu",
+                         rule: str = "f1") -> float:
+    """λ_th of Eq. 10 for THIS model on the val split: after IL step k the unknown score
+    changes scale (measured: 0.075 for M_o, 0.72 after step 1), so every model needs its own.
+    With no unknown class left, returns 1.0 + max score (nothing is flagged)."""
+    c = collect(model, val, split, "real", device, step=model.config.num_promoted,
+                desc="val threshold")
+    if not (c.target == UNKNOWN).any():
+        return float(c.score.max(initial=0.0)) + 1.0
+    return pick_threshold(c.target == UNKNOWN, c.score, rule)
 
 
 def oseg_metrics(c: Collected, split: Split, method: str, threshold: float | None) -> dict:

@@ -270,7 +270,7 @@ def closed_predictions_figure(models: dict[str, RealNet], scan: Scan, split: Spl
 
 def pseudo_label_figure(teacher: RealNet, scan: Scan, split: Split, step: int = 1,
                         threshold: float | None = None) -> tuple[Figure, dict]:
-    """Eq. 11-12 on one scan: GT of the new class only | pseudo labels of M_o | merged.
+    """Eq. 12-13 on one scan: GT of the new class only | pseudo labels of M_o | merged.
 
     Returns the figure and, per panel, the share of the scan's points that carry a label.
     """
@@ -283,8 +283,8 @@ def pseudo_label_figure(teacher: RealNet, scan: Scan, split: Split, step: int = 
     cam = focus_camera(scan.xyz, given != IGNORE, distance=30.0)
     fig = prediction_panels(scan.xyz, [given, pseudo, merged],
                             ["given: labels of the new class only (Y_nv)",
-                             "pseudo labels from M_o (pY_old, Eq. 12)",
-                             "merged Y_nm = pY_old ∪ Y_nv (Eq. 11)"], split, camera=cam,
+                             "pseudo labels from M_o (pY_old, Eq. 13)",
+                             "merged Y_nm = pY_old ∪ Y_nv (Eq. 12)"], split, camera=cam,
                             **RENDER_SIZE)
     shares = {k: round(float((v != IGNORE).mean()), 3)
               for k, v in (("given", given), ("pseudo", pseudo), ("merged", merged))}
@@ -305,7 +305,7 @@ def il_table(models: dict[str, RealNet], data: LidarDataset, split: Split, step:
 
 def pseudo_label_sweep(teacher: RealNet, data: LidarDataset, split: Split,
                        thresholds: list[float | None], step: int = 1) -> dict:
-    """Coverage and accuracy of the merged labels (Eq. 11) per confidence threshold.
+    """Coverage and accuracy of the merged labels (Eq. 12) per confidence threshold.
 
     Coverage: share of labelled points that get a training label; accuracy: how
     often that label is right (the new class's GT is always right). No training.
@@ -422,9 +422,23 @@ def discovery_figure(scan: Scan, objects: list, open_pred: np.ndarray, split: Sp
     ax.set_aspect("equal")
     ax.set_title("bird's-eye view (pink: flagged points); box green = labelled by the\n"
                  "annotator this step, orange = not", fontsize=9)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    ax.set_xlabel("x (m)", fontsize=8)
+    ax.set_ylabel("y (m)", fontsize=8)
+    ax.tick_params(labelsize=7)
+    box = ax.get_position()  # leave room for the tick labels above the legend
+    ax.set_position([box.x0 + 0.1 * box.width, box.y0 + 0.12 * box.height,
+                     0.85 * box.width, 0.85 * box.height])
     return fig
+
+
+def discover_scan(model: RealNet, scan: Scan, split: Split, threshold: float, step: int,
+                  eps: float = 0.8, min_points: int = 15) -> tuple[dict, list, np.ndarray]:
+    """One scan through the loop: prediction, discovered objects, the annotator's labels."""
+    from real_mini.evaluation.discovery import discover_unknowns, simulate_annotator
+
+    r = predict_scan(model, scan, "real", split.num_old)
+    objects = discover_unknowns(scan.xyz, r["score"] >= threshold, r["score"], eps, min_points)
+    return r, objects, simulate_annotator(scan, objects, split, step)
 
 
 def open_world_loop(root: Path, init: str | Path, split: Split, threshold: float, steps: int,
@@ -458,6 +472,7 @@ def open_world_loop(root: Path, init: str | Path, split: Split, threshold: float
                                     name=f"loop-{labels}-{k}", world=split.taxonomy.name,
                                     step=k, method="real", **extra, **train_kw)
         ckpt = str(path)
+        stats["pseudo_labels"] = load_checkpoint(path, split=split)[1].get("pseudo_label_quality")
         m = il_metrics(model, test, split, len(split.novel))
         stats["test"] = {key: round(float(m[key]), 1) for key in ("miou", "miou_novel",
                                                                    "miou_old")}
@@ -468,20 +483,28 @@ def open_world_loop(root: Path, init: str | Path, split: Split, threshold: float
 
 
 def loop_strip(scan: Scan, split: Split, m_c: RealNet, m_o: RealNet, steps: list[dict],
-               threshold: float) -> Figure:
-    """Paper Fig. 7: GT | closed-set M_c | open-set M_o | after each IL step, unknown pink."""
+               thresholds: list[float]) -> Figure:
+    """Paper Fig. 7: GT | closed-set M_c | open-set M_o | after each IL step, unknown pink.
+
+    ``thresholds``: λ_th of Eq. 10 for M_o and for each step's model, in that order.
+    """
     from real_mini.evaluation.evaluate import predict_open
 
     gt = model_labels(scan, split, "eval", step=len(split.novel))
     labels = [gt, predict_scan(m_c, scan, "msp", split.num_old)["pred"]]
     titles = ["ground truth (all classes)", "closed-set M_c", "open-set M_o (unknown pink)"]
-    for model in [m_o] + [s["model"] for s in steps]:
+    for model, th in zip([m_o] + [s["model"] for s in steps], thresholds, strict=True):
         r = predict_scan(model, scan, "real", split.num_old)
-        labels.append(predict_open(r["pred"], r["score"], threshold))
+        labels.append(predict_open(r["pred"], r["score"], th))
     titles += [f"step {s['step']}: + {s['class']}" for s in steps]
-    cam = focus_camera(scan.xyz, model_labels(scan, split, "eval") == UNKNOWN, distance=40.0,
+    cam = focus_camera(scan.xyz, model_labels(scan, split, "eval") == UNKNOWN, distance=28.0,
                        elevation=40.0)
-    return prediction_panels(scan.xyz, labels, titles, split, camera=cam, **RENDER_SIZE)
+    images = [render_points(scan.xyz, prediction_colors(lab, split), cam, point_size=3.0,
+                            **RENDER_SIZE) for lab in labels]
+    shown = [int(i) for i in np.unique(np.concatenate(labels)) if i != IGNORE]
+    legend = legend_for([split.model_classes[i] for i in shown],
+                        np.stack([prediction_colors(np.array([i]), split)[0] for i in shown]))
+    return panels(images, titles, legend=legend, ncols=len(images), panel_width=5.0)
 
 
 def loop_plot(closed_row: dict, runs: dict[str, list[dict]], split: Split) -> Figure:

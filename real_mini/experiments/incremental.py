@@ -23,7 +23,12 @@ from matplotlib.figure import Figure
 from real_mini.data.dataset import model_labels, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import UNKNOWN, Split, get_split
-from real_mini.evaluation.evaluate import il_metrics, predict_open, predict_scan
+from real_mini.evaluation.evaluate import (
+    il_metrics,
+    pick_model_threshold,
+    predict_open,
+    predict_scan,
+)
 from real_mini.experiments.oseg import PROTOCOLS, train_or_reuse
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
@@ -129,17 +134,19 @@ def render_strip(result: dict, oseg: dict, split: Split, test, path: Path,
     scan = test[int(np.argmax(counts))]
     gt = model_labels(scan, split, "eval", step=len(split.novel))
     m_c, _ = load_checkpoint(oseg["checkpoints"]["closed"])
-    m_o, _ = load_checkpoint(oseg["checkpoints"]["open-real"])
     closed = predict_scan(m_c, scan, "msp", split.num_old, device)["pred"]
-    r = predict_scan(m_o, scan, "real", split.num_old, device)
-    th = oseg["table1"]["real"]["threshold"] or 0.5
-    labels = [gt, closed, predict_open(r["pred"], r["score"], th)]
-    titles = ["ground truth (all classes)", "closed-set M_c", "open-set M_o (unknown pink)"]
-    for s in result["sequential"]:
-        m, _ = load_checkpoint(s["checkpoint"])
+    val = open_dataset(oseg["data"], "val")
+    labels = [gt, closed]
+    titles = ["ground truth (all classes)", "closed-set M_c"]
+    models = [("open-set M_o (unknown pink)", oseg["checkpoints"]["open-real"])]
+    models += [(f"REAL_{s['step']}: + {split.novel[s['step'] - 1]}", s["checkpoint"])
+               for s in result["sequential"]]
+    for title, path in models:
+        m, _ = load_checkpoint(path)
+        th = pick_model_threshold(m, val, split, device)  # λ_th of each model, on val
         out = predict_scan(m, scan, "real", split.num_old, device)
         labels.append(predict_open(out["pred"], out["score"], th))
-        titles.append(f"REAL_{s['step']}: + {split.novel[s['step'] - 1]}")
+        titles.append(title)
     cam = focus_camera(scan.xyz, model_labels(scan, split, "eval") == UNKNOWN, distance=30.0)
     fig = prediction_panels(scan.xyz, labels, titles, split, camera=cam, width=720,
                             height=480)

@@ -28,7 +28,7 @@ from real_mini.evaluation.discovery import (
     save_labels,
     simulate_annotator,
 )
-from real_mini.evaluation.evaluate import il_metrics, predict_scan
+from real_mini.evaluation.evaluate import il_metrics, pick_model_threshold, predict_scan
 from real_mini.experiments.oseg import PROTOCOLS, train_or_reuse
 from real_mini.model.network import load_checkpoint
 from real_mini.training.trainer import TrainConfig
@@ -47,7 +47,7 @@ def discovery_round(
         objects = discover_unknowns(scan.xyz, r["score"] >= threshold, r["score"], eps,
                                     min_points)
         labels[data.names()[i]] = simulate_annotator(scan, objects, split, step)
-        rec = discovery_recall(scan, objects, split)
+        rec = discovery_recall(scan, objects, split, known=step - 1)
         found, total = found + rec["found"], total + rec["novel_objects"]
         n_obj, false_obj = n_obj + rec["objects"], false_obj + rec["false_objects"]
         given = model_labels(scan, split, "incremental", step=step)
@@ -68,10 +68,13 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
     out = Path(out)
     runs = out / "runs" / world
     train_set, test = open_dataset(root, "train"), open_dataset(root, "test")
-    threshold = oseg["table1"]["real"]["threshold"] or 0.5
+    val = open_dataset(root, "val")
     init, rounds = oseg["checkpoints"]["open-real"], []
     for k in range(1, len(split.novel) + 1):
+        # each round flags with its own model's λ_th, picked on val
+        threshold = pick_model_threshold(load_checkpoint(init)[0], val, split, device)
         labels, stats = discovery_round(init, train_set, split, k, threshold, device=device)
+        stats["threshold"] = threshold
         label_file = save_labels(runs / f"loop-{k}-labels.npz", labels)
         cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / f"loop-{k}"),
                           world=world, init=init, step=k, epochs=proto.il_epochs,
@@ -81,7 +84,7 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
         model, _ = load_checkpoint(init, split=split)
         stats["test"] = il_metrics(model, test, split, len(split.novel), device)
         rounds.append(stats)
-    result = {"world": world, "threshold": threshold, "rounds": rounds,
+    result = {"world": world, "rounds": rounds,
               "all_labels": il.get("sequential", [])}
     write_json_atomic(out / f"open_world_{world}.json", result)
     write_bytes_atomic(out / f"open_world_{world}.md", open_world_markdown(result, split).encode())
@@ -103,6 +106,8 @@ def open_world_markdown(result: dict, split: Split) -> str:
             f"{100 * r['labelled_share_of_new_class_points']:.0f} % | "
             f"{r['test']['miou_novel']:.1f} | {f.get('miou_novel', float('nan')):.1f} | "
             f"{r['test']['miou_old']:.1f} | {f.get('miou_old', float('nan')):.1f} |")
-    lines += ["", f"λ_th = {result['threshold']:.3f} (from the OSeg val split); mIoU_novel "
-              "averages over all four novel classes, so it climbs as classes are added."]
+    lines += ["", "λ_th of each round: " + ", ".join(f"{r['threshold']:.3f}" for r in
+                                                  result["rounds"])
+              + " (each model's own, on val); mIoU_novel averages over all four novel classes, "
+              "so it climbs as classes are added."]
     return "\n".join(lines) + "\n"

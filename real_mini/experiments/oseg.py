@@ -77,10 +77,16 @@ def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
     out = Path(cfg.out)
     saved = out / "train_config.json"
     if (out / "model.pt").exists() and saved.exists():
-        if _same_config(json.loads(saved.read_text()), json.loads(json.dumps(asdict(cfg)))):
+        same = _same_config(json.loads(saved.read_text()), json.loads(json.dumps(asdict(cfg))))
+        # a run trained from an older version of its init checkpoint is stale
+        init = Path(cfg.init) if cfg.init else None
+        stale = init is not None and init.exists() and (
+            init.stat().st_mtime > (out / "model.pt").stat().st_mtime)
+        if same and not stale:
             return out / "model.pt"
         if not force:
-            raise ConfigError(f"{out} holds a run of another config; pass --force to retrain it")
+            why = "was trained from an older --init" if same else "holds a run of another config"
+            raise ConfigError(f"{out} {why}; pass --force to retrain it")
         shutil.rmtree(out)
     elif (out / "last.pt").exists():
         return train(dataclasses.replace(cfg, resume=True))

@@ -1,10 +1,10 @@
 """Incremental learning M_o -> M_i (paper Sec. 4.3): pseudo labels and the IL baselines.
 
 In an incremental step only the newly introduced classes are labelled. REAL
-keeps the old classes alive with **pseudo labels** (Eq. 11-12): the previous
+keeps the old classes alive with **pseudo labels** (Eq. 12-13): the previous
 model's prediction on every point the annotation leaves void, merged with the
 ground truth of the new classes (which always wins). The merged labels then
-drive the same losses as OSeg (Eq. 13: L_cal + λ_syn L_syn), so M_i stays
+drive the same losses as OSeg (Eq. 11: L_cal + λ_syn L_syn), so M_i stays
 open-set.
 
 Decisions (DESIGN.md Sec. 3):
@@ -40,7 +40,7 @@ def merge_pseudo_labels(
     given: np.ndarray, predicted: np.ndarray, confidence: np.ndarray, void: np.ndarray,
     threshold: float | None = None,
 ) -> np.ndarray:
-    """Eq. 11: Y_nm = pY_old ∪ Y_nv, in model ids.
+    """Eq. 12: Y_nm = pY_old ∪ Y_nv, in model ids.
 
     ``given`` holds the new classes' ground truth (IGNORE elsewhere),
     ``predicted`` / ``confidence`` the previous model's argmax and its
@@ -65,7 +65,8 @@ def pseudo_labels(
     teacher: RealNet, scan: Scan, split: Split, step: int, known: int,
     threshold: float | None = None, device: str = "cpu", given: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Eq. 11-12 for one scan: previous model's labels + the new classes' GT.
+    """Eq. 12-13 for one scan: previous model's labels (pY_old = M_o(P), Eq. 13) + the new
+    classes' GT.
 
     ``given`` replaces the new classes' ground truth (e.g. labels of the
     discovered objects only, :mod:`real_mini.evaluation.discovery`).

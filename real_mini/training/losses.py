@@ -58,7 +58,7 @@ def oseg_loss(
     lambda_syn: float = 1.0,
     weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """Eq. 8 (and Eq. 13 for IL with pseudo labels): L = L_cal + λ_syn · L_syn.
+    """Eq. 8 (and Eq. 11 for IL with pseudo labels): L = L_cal + λ_syn · L_syn.
 
     Synthesized points are left out of L_cal (their target is already
     UNKNOWN, which :func:`calibration_loss` skips).

@@ -11,7 +11,7 @@ builds from its flags (``real-mini train --stage closed|open|upper ...``):
 * ``upper``: a closed-set model trained with the novel labels too (Tab. 1);
 * ``incremental``: M_o -> M_i (Sec. 4.3). ``step`` novel classes are known
   afterwards; the RCs of the new classes are promoted (Eq. 3) and trained with
-  pseudo labels + Eq. 13 (``method="real"``) or a baseline (``finetune``,
+  pseudo labels + Eq. 11 (``method="real"``) or a baseline (``finetune``,
   ``feature``, ``lwf``; see :mod:`real_mini.training.incremental`).
 
 Everything is seeded: the scan order, the augmentation and the synthesis of
@@ -222,7 +222,7 @@ def collate(samples: list[tuple[np.ndarray, ...]]) -> tuple[torch.Tensor, ...]:
 def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h, points,
                batch, labels, syn, batch_size: int, weight: torch.Tensor | None = None
                ) -> tuple[torch.Tensor, dict]:
-    """The loss of each stage and IL method (Eq. 8 / Eq. 13, CE, or CE + distillation)."""
+    """The loss of each stage and IL method (Eq. 8 / Eq. 11, CE, or CE + distillation)."""
     if cfg.stage == "open" or (cfg.stage == "incremental" and cfg.method == "real"):
         return oseg_loss(model.logits_open(out_h), labels, syn, cfg.lambda_cal, cfg.lambda_syn,
                          weight)
