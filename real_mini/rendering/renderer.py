@@ -25,6 +25,7 @@ per process, or make the first render at the largest size you need.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import subprocess
@@ -160,7 +161,20 @@ def _get_renderer(width: int, height: int):
             _renderer = rendering.OffscreenRenderer(int(width), int(height))
         _renderer.scene.view.set_post_processing(False)
         _renderer_size = (int(width), int(height))
+        atexit.register(_release_renderer)
     return _renderer, _renderer_size
+
+
+def _release_renderer() -> None:
+    """Free the renderer while the interpreter is still whole: left to module teardown,
+    Filament can abort the process (SIGABRT) after e.g. IPython/ipywidgets were imported."""
+    global _renderer
+    if _renderer is not None:
+        _renderer.scene.clear_geometry()
+        _renderer = None
+        import gc
+
+        gc.collect()
 
 
 def _render_open3d(xyz, rgb, camera, width, height, point_size, background) -> np.ndarray:
@@ -191,7 +205,10 @@ def _render_open3d(xyz, rgb, camera, width, height, point_size, background) -> n
         np.asarray(camera.center, np.float32), np.asarray(camera.eye, np.float32),
         up.astype(np.float32),
     )
-    img = np.asarray(r.render_to_image())[:, :, :3]
+    img = np.asarray(r.render_to_image())[:, :, :3].copy()
+    # leave the scene empty: Filament aborts the process at exit ("destroying
+    # MaterialInstance ... still in use") when geometry outlives the interpreter
+    scene.clear_geometry()
     if (cw, ch) != (width, height):
         from PIL import Image
 

@@ -13,10 +13,34 @@ from real_mini.rendering.colors import IGNORE_RGB, highlight, label_colors
 from real_mini.rendering.figures import legend_for, panels
 from real_mini.rendering.renderer import render_points
 
+#: muted colours for classes whose palette colour is close to the unknown pink (e.g.
+#: SemanticKITTI's magenta road, pink bicyclist), so that pink always means "unknown".
+LOOKALIKE_RGB = ((105, 105, 125), (150, 110, 70), (80, 130, 120), (150, 150, 90),
+                 (120, 90, 150))
+#: RGB distance below which a class colour counts as a look-alike of the unknown pink.
+LOOKALIKE_DIST = 112.0
+
+
+def figure_palette(split: Split) -> np.ndarray:
+    """The split's model palette with look-alikes of the unknown pink recoloured.
+
+    In the SemanticKITTI palette road is magenta (255, 0, 255), next to the
+    unknown's deep pink (255, 20, 147): even dimmed, students read it as unknown.
+    """
+    pal = split.model_palette().copy()
+    dist = np.linalg.norm(pal.astype(np.int64) - np.asarray(UNKNOWN_RGB), axis=1)
+    close = [i for i in np.flatnonzero(dist < LOOKALIKE_DIST) if i != UNKNOWN]
+    # road (the largest class) gets the slate grey; the others the remaining colours
+    close.sort(key=lambda i: split.model_classes[i] != "road")
+    for k, i in enumerate(close):
+        pal[i] = LOOKALIKE_RGB[k % len(LOOKALIKE_RGB)]
+    return pal
+
 
 def prediction_colors(labels: np.ndarray, split: Split, dim: float = 0.5) -> np.ndarray:
-    """Colours of model-id labels: palette per class, IGNORE grey, UNKNOWN pink."""
-    rgb = label_colors(np.where(labels == IGNORE, -1, labels), split.model_palette(), IGNORE_RGB)
+    """Colours of model-id labels for figures: :func:`figure_palette` per class, IGNORE
+    grey, UNKNOWN pink; known classes blended toward light grey by ``dim``."""
+    rgb = label_colors(np.where(labels == IGNORE, -1, labels), figure_palette(split), IGNORE_RGB)
     return highlight(rgb, labels == UNKNOWN, UNKNOWN_RGB, dim=dim)
 
 

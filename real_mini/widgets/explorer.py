@@ -27,40 +27,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from real_mini.data.dataset import LidarDataset, model_labels
-from real_mini.data.taxonomy import IGNORE, UNKNOWN, UNKNOWN_RGB, Split
+from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
 from real_mini.evaluation.evaluate import predict_open, predict_scan
 from real_mini.evaluation.metrics import unknown_prf
 from real_mini.model.network import RealNet
 from real_mini.rendering.camera import Camera
-from real_mini.rendering.colors import IGNORE_RGB, highlight, label_colors, score_colors
+from real_mini.rendering.colors import score_colors
 from real_mini.rendering.renderer import render_points
+from real_mini.rendering.views import prediction_colors
 
 COLORINGS = ("ground truth", "closed-set", "open-set", "unknown score")
 SCORE_CMAP = "viridis"
-#: muted colours for classes whose palette colour is close to the unknown pink (e.g.
-#: SemanticKITTI's magenta road, pink bicyclist), so that pink always means "unknown".
-LOOKALIKE_RGB = ((105, 105, 125), (150, 110, 70), (80, 130, 120), (150, 150, 90),
-                 (120, 90, 150))
-#: RGB distance below which a class colour counts as a look-alike of the unknown pink.
-LOOKALIKE_DIST = 112.0
-
-
 def prediction_rgb(labels: np.ndarray, split: Split, dim: float = 0.5) -> np.ndarray:
-    """:func:`prediction_colors`, with look-alikes of the unknown pink recoloured.
-
-    In the SemanticKITTI palette road is magenta (255, 0, 255), next to the unknown's
-    deep pink (255, 20, 147); the course's figures show such classes in muted colours.
-    Known classes are blended toward light grey by ``dim`` so the pink stands out.
-    """
-    pal = split.model_palette().copy()
-    dist = np.linalg.norm(pal.astype(np.int64) - np.asarray(UNKNOWN_RGB), axis=1)
-    close = [i for i in np.flatnonzero(dist < LOOKALIKE_DIST) if i != UNKNOWN]
-    # road (the largest class) gets the slate grey; the others the remaining colours
-    close.sort(key=lambda i: split.model_classes[i] != "road")
-    for k, i in enumerate(close):
-        pal[i] = LOOKALIKE_RGB[k % len(LOOKALIKE_RGB)]
-    rgb = label_colors(np.where(labels == IGNORE, -1, labels), pal, IGNORE_RGB)
-    return highlight(rgb, labels == UNKNOWN, UNKNOWN_RGB, dim=dim)
+    """Kept for the notebooks: :func:`real_mini.rendering.views.prediction_colors`."""
+    return prediction_colors(labels, split, dim)
 
 
 @dataclass
