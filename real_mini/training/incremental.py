@@ -9,11 +9,15 @@ open-set.
 
 Decisions (DESIGN.md Sec. 3):
 
-* pseudo labels are the argmax of the previous model's open-set logits
-  (Eq. 2 / 3), as in the reference code; points it calls *unknown* get no
-  label (they may belong to a class introduced later). An optional confidence
-  threshold (max softmax probability) drops unsure pseudo labels; the
-  reference code has none, and the experiments measure both;
+* pseudo labels are the previous model's open-set prediction, Eq. 10: its
+  closed-set class (Eq. 9 / 14), unless its unknown score reaches its own λ_th
+  (picked on the val split), then no label (the point may belong to a class
+  introduced later). We first took the argmax of the open-set logits (Eq. 2),
+  as the reference code does: measured on the nuScenes world, that left 83 %
+  of the car points unlabelled (L_syn teaches the RCs to fire on car-like
+  shapes), and after two steps car, bus and truck had IoU 0. An optional
+  confidence threshold (max closed-set softmax) drops unsure pseudo labels;
+  the reference code has none, and the experiments measure both;
 * points that are void in the data set's own annotation stay void;
 * the baselines the reference code lacks: **Finetune** (only the new labels,
   whole network: it forgets), **Feature extraction** (frozen f and old
@@ -64,18 +68,24 @@ def void_mask(scan: Scan, split: Split) -> np.ndarray:
 def pseudo_labels(
     teacher: RealNet, scan: Scan, split: Split, step: int, known: int,
     threshold: float | None = None, device: str = "cpu", given: np.ndarray | None = None,
+    unknown_threshold: float | None = None,
 ) -> np.ndarray:
     """Eq. 12-13 for one scan: previous model's labels (pY_old = M_o(P), Eq. 13) + the new
     classes' GT.
 
     ``given`` replaces the new classes' ground truth (e.g. labels of the
-    discovered objects only, :mod:`real_mini.evaluation.discovery`).
+    discovered objects only, :mod:`real_mini.evaluation.discovery`);
+    ``unknown_threshold`` is the teacher's λ_th (Eq. 10), None keeps every point.
     """
     teacher.eval()
     points = torch.from_numpy(np.ascontiguousarray(scan.points, dtype=np.float32)).to(device)
     batch = torch.zeros(len(points), dtype=torch.long, device=device)
-    prob = F.softmax(teacher.logits_open(teacher(points, batch, 1)), 1)
-    conf, pred = prob.max(1)
+    out = teacher(points, batch, 1)
+    conf, pred = F.softmax(teacher.logits_closed(out), 1).max(1)
+    pred = pred + 1  # closed-set column c is model id c + 1
+    if unknown_threshold is not None and out.redundant is not None:
+        unknown = F.softmax(teacher.logits_open(out), 1)[:, UNKNOWN]
+        pred = torch.where(unknown >= unknown_threshold, UNKNOWN, pred)
     if given is None:
         given = model_labels(scan, split, "incremental", step=step, known=known)
     return merge_pseudo_labels(given, pred.cpu().numpy(), conf.cpu().numpy(),

@@ -237,6 +237,20 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
     return loss, parts
 
 
+def teacher_threshold(teacher: RealNet, cfg: TrainConfig, split: Split) -> float | None:
+    """The previous model's λ_th (Eq. 10) on the val split, for its pseudo labels; None
+    (every point gets its closed-set label) when the data set has no labelled val split."""
+    from real_mini.errors import FormatError
+    from real_mini.evaluation.evaluate import pick_model_threshold
+
+    try:
+        val = open_dataset(cfg.data, "val")
+    except (ConfigError, FormatError):
+        tqdm.write("[incremental] no val split: pseudo labels without the unknown filter")
+        return None
+    return pick_model_threshold(teacher, val, split, cfg.device)
+
+
 def _given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int) -> dict[int, np.ndarray]:
     """The ``novel_labels`` file of an incremental step, by scan index (empty without one)."""
     if not cfg.novel_labels:
@@ -321,9 +335,11 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     given = _given_labels(cfg, data, n_scans)
     if cfg.stage == "incremental" and cfg.method == "real":
         teacher.to(cfg.device)
+        th = teacher_threshold(teacher, cfg, split)
+        meta_extra["teacher_threshold"] = th
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
             cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
-                                             cfg.pseudo_threshold, cfg.device, given.get(i))
+                                             cfg.pseudo_threshold, cfg.device, given.get(i), th)
         meta_extra["pseudo_label_quality"] = pseudo_label_quality(
             [data[i] for i in range(n_scans)], [cached_labels[i] for i in range(n_scans)],
             split, cfg.step)
