@@ -158,15 +158,15 @@ def oseg_metrics(c: Collected, split: Split, method: str, threshold: float | Non
 def evaluate_method(
     model: RealNet, val: LidarDataset | None, test: LidarDataset, split: Split, method: str,
     device: str = "cpu", max_scans: int | None = None,
-) -> dict:
-    """One Tab. 1 row on ``test``, λ_th picked on ``val`` (best F1)."""
+) -> tuple[dict, Collected]:
+    """One Tab. 1 row on ``test``, λ_th picked on ``val`` (best F1), and the test scores."""
     threshold = None
     if val is not None and method not in ("closed", "upper"):
         cv = collect(model, val, split, method, device, max_scans, desc=f"val {method}")
         if (cv.target == UNKNOWN).any():
             threshold = pick_threshold(cv.target == UNKNOWN, cv.score, "f1")
     ct = collect(model, test, split, method, device, max_scans, desc=f"test {method}")
-    return oseg_metrics(ct, split, method, threshold)
+    return oseg_metrics(ct, split, method, threshold), ct
 
 
 def table1_markdown(results: dict[str, dict[str, dict]]) -> str:

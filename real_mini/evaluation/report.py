@@ -33,13 +33,13 @@ def evaluate_oseg(
     rows: dict[str, dict] = {}
     model, _ = load_checkpoint(closed, split=split, stage="closed")
     for method in CLOSED_METHODS:
-        rows[method] = evaluate_method(model, val, test, split, method, device, max_scans)
+        rows[method] = evaluate_method(model, val, test, split, method, device, max_scans)[0]
     if open_:
         model, _ = load_checkpoint(open_, split=split, stage="open")
-        rows["real"] = evaluate_method(model, val, test, split, "real", device, max_scans)
+        rows["real"] = evaluate_method(model, val, test, split, "real", device, max_scans)[0]
     if upper:
         model, _ = load_checkpoint(upper, split=split, stage="upper")
-        rows["upper"] = evaluate_method(model, val, test, split, "upper", device, max_scans)
+        rows["upper"] = evaluate_method(model, val, test, split, "upper", device, max_scans)[0]
     results = {world: rows}
     markdown = table1_markdown(results)
     write_json_atomic(targets[0], results)

@@ -26,12 +26,11 @@ from real_mini.data.taxonomy import UNKNOWN, Split, get_split
 from real_mini.errors import ConfigError
 from real_mini.evaluation.evaluate import (
     collect,
-    oseg_metrics,
+    evaluate_method,
     predict_open,
     predict_scan,
     table1_markdown,
 )
-from real_mini.evaluation.metrics import pick_threshold
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import pr_roc_curves, score_histograms, sweep_plot
@@ -91,17 +90,6 @@ def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
     elif (out / "last.pt").exists():
         return train(dataclasses.replace(cfg, resume=True))
     return train(cfg)
-
-
-def _row(model, split: Split, method: str, val: LidarDataset, test: LidarDataset,
-         device: str) -> tuple[dict, object]:
-    threshold = None
-    if method not in ("closed", "upper"):
-        cv = collect(model, val, split, method, device, desc=f"val {method}")
-        if (cv.target == UNKNOWN).any():
-            threshold = pick_threshold(cv.target == UNKNOWN, cv.score, "f1")
-    ct = collect(model, test, split, method, device, desc=f"test {method}")
-    return oseg_metrics(ct, split, method, threshold), ct
 
 
 def _subsample(c, n: int = 200_000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -166,13 +154,13 @@ def run_oseg(
     rows, collected = {}, {}
     m_c, _ = load_checkpoint(closed, split=split, stage="closed")
     for method in ("closed", "msp", "maxlogit", "mcdropout"):
-        rows[method], collected[method] = _row(m_c, split, method, val, test, device)
+        rows[method], collected[method] = evaluate_method(m_c, val, test, split, method, device)
     m_u, _ = load_checkpoint(upper, split=split, stage="upper")
-    rows["upper"], collected["upper"] = _row(m_u, split, "upper", val, test, device)
+    rows["upper"], collected["upper"] = evaluate_method(m_u, val, test, split, "upper", device)
     variants = {}
     for name, path in open_ckpts.items():
         model, _ = load_checkpoint(path, split=split, stage="open")
-        variants[name], c = _row(model, split, "real", val, test, device)
+        variants[name], c = evaluate_method(model, val, test, split, "real", device)
         if name == "real":
             rows["real"], collected["real"] = variants[name], c
     for param in sweeps:
