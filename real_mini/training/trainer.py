@@ -88,6 +88,7 @@ class TrainConfig:
     method: str = "real"  # real | finetune | feature | lwf
     pseudo_threshold: float | None = None  # min confidence of a pseudo label (None: keep all)
     novel_labels: str | None = None  # .npz of per-scan new-class labels replacing the GT
+    pseudo_unknown_filter: bool = True  # drop pseudo labels the teacher flags unknown (Eq. 10)
     lwf_temperature: float = 2.0
     lwf_weight: float = 1.0
     model: dict = field(default_factory=dict)  # ModelConfig overrides (e.g. widths)
@@ -335,7 +336,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     given = _given_labels(cfg, data, n_scans)
     if cfg.stage == "incremental" and cfg.method == "real":
         teacher.to(cfg.device)
-        th = teacher_threshold(teacher, cfg, split)
+        th = teacher_threshold(teacher, cfg, split) if cfg.pseudo_unknown_filter else None
         meta_extra["teacher_threshold"] = th
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
             cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
