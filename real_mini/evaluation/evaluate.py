@@ -144,8 +144,7 @@ def oseg_metrics(c: Collected, split: Split, method: str, threshold: float | Non
     m = open_set_metrics(is_unknown, c.score)
     row.update({key: 100 * v for key, v in m.items()})
     if method == "upper":
-        # the upper bound predicts the novel classes directly: map them to "unknown"
-        pred_open = np.where(c.pred >= k, UNKNOWN, c.pred)
+        pred_open = pred  # its novel predictions are already mapped to "unknown"
     else:
         pred_open = predict_open(pred, c.score, threshold if threshold is not None else 0.5)
     conf_open = confusion_matrix(c.target, pred_open, k)

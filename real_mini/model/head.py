@@ -32,7 +32,7 @@ class HeadOutput:
 class RealHead(nn.Module):
     def __init__(self, in_dim: int, num_classes: int, num_redundant: int, num_promoted: int = 0):
         super().__init__()
-        if num_promoted > num_redundant:
+        if num_promoted and num_promoted >= num_redundant:  # one RC must stay unknown
             raise ConfigError(f"cannot promote {num_promoted} of {num_redundant} RCs")
         self.normal = nn.Linear(in_dim, num_classes)
         self.redundant = nn.Linear(in_dim, num_redundant) if num_redundant > 0 else None

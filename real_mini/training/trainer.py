@@ -37,7 +37,7 @@ from tqdm.auto import tqdm
 
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_json_atomic
-from real_mini.data.taxonomy import Split
+from real_mini.data.taxonomy import IGNORE, Split
 from real_mini.errors import ConfigError
 from real_mini.model.network import (
     SENSOR_GEOMETRY,
@@ -293,7 +293,7 @@ def pseudo_label_quality(scans, labels: list[np.ndarray], split: Split, step: in
         truth = model_labels(scan, split, "eval", step=step)
         valid = truth > 0
         total += int(valid.sum())
-        has = valid & (lab != -1)
+        has = valid & (lab != IGNORE)
         covered += int(has.sum())
         correct += int((lab[has] == truth[has]).sum())
     return {"coverage": round(covered / max(total, 1), 4),
@@ -334,8 +334,9 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     cached_labels: dict[int, np.ndarray] = {}
     meta_extra: dict = {}
     given = _given_labels(cfg, data, n_scans)
-    if cfg.stage == "incremental" and cfg.method == "real":
+    if teacher is not None:  # LwF runs it every step, REAL for its pseudo labels
         teacher.to(cfg.device)
+    if cfg.stage == "incremental" and cfg.method == "real":
         th = teacher_threshold(teacher, cfg, split) if cfg.pseudo_unknown_filter else None
         meta_extra["teacher_threshold"] = th
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
