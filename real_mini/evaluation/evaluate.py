@@ -115,12 +115,12 @@ def collect(
 
 
 def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device: str = "cpu",
-                         rule: str = "f1") -> float:
+                         rule: str = "f1", method: str = "real") -> float:
     """λ_th of Eq. 10 for THIS model on the val split: after IL step k the unknown score
     changes scale (measured: 0.075 for M_o, 0.72 after step 1), so every model needs its own.
     With no unknown class left, returns 1.0 + max score (nothing is flagged)."""
-    c = collect(model, val, split, "real", device, step=model.config.num_promoted,
-                desc="val threshold")
+    c = collect(model, val, split, method, device, step=model.config.num_promoted,
+                desc=f"val threshold {method}")
     if not (c.target == UNKNOWN).any():
         return float(c.score.max(initial=0.0)) + 1.0
     return pick_threshold(c.target == UNKNOWN, c.score, rule)

@@ -19,8 +19,8 @@ from real_mini.data.dataset import LidarDataset, model_labels
 from real_mini.data.generate import generate_world
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split, Taxonomy
-from real_mini.evaluation.evaluate import collect, predict_scan
-from real_mini.evaluation.metrics import open_set_metrics, pick_threshold
+from real_mini.evaluation.evaluate import collect, pick_model_threshold, predict_scan
+from real_mini.evaluation.metrics import open_set_metrics
 from real_mini.model.network import RealNet, load_checkpoint
 from real_mini.rendering.camera import Camera
 from real_mini.rendering.colors import score_colors
@@ -188,9 +188,9 @@ def score_table(scores: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, d
 
 def val_threshold(model: RealNet, val: LidarDataset, split: Split, method: str = "real"
                   ) -> float:
-    """λ_th of Eq. 10 picked on the validation split (best F1 of the unknown), never on test."""
-    c = collect(model, val, split, method, desc=f"val {method}")
-    return round(pick_threshold(c.target == UNKNOWN, c.score, "f1"), 3)
+    """λ_th of Eq. 10 picked on the validation split (best F1 of the unknown), never on test;
+    after IL only the classes the model has not learned count as unknown."""
+    return round(pick_model_threshold(model, val, split, method=method), 3)
 
 
 def confidence_gap(scores: dict[str, tuple[np.ndarray, np.ndarray]], method: str = "msp"
