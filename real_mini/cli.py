@@ -198,6 +198,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="incremental: REAL (pseudo labels) or a baseline")
     t.add_argument("--pseudo-threshold", dest="pseudo_threshold", type=float,
                    help="incremental: keep pseudo labels with confidence >= this")
+    t.add_argument("--unknown-filter", dest="pseudo_unknown_filter",
+                   action=argparse.BooleanOptionalAction, default=None,
+                   help="incremental: no pseudo label where the teacher flags unknown (Eq. 10;"
+                        " default on)")
+    t.add_argument("--freeze-bn", dest="freeze_bn", action=argparse.BooleanOptionalAction,
+                   default=None, help="open/incremental: keep the init model's BatchNorm "
+                                      "statistics (default on)")
     t.add_argument("--lwf-temperature", dest="lwf_temperature", type=float)
     t.add_argument("--lwf-weight", dest="lwf_weight", type=float)
     t.set_defaults(func=_train)

@@ -110,3 +110,43 @@ def test_evaluate_cli_writes_il_metrics(nus, tmp_path):
     row = json.loads((tmp_path / "il_metrics.json").read_text())["nuscenes"][str(s1)]
     assert row["step"] == 1 and row["method"] == "real"
     assert {"miou_old", "miou_novel", "miou"} <= set(row["test"])
+
+
+def _bn_stats(model):
+    return {k: v.clone() for k, v in model.state_dict().items() if "running" in k}
+
+
+@pytest.mark.parametrize("freeze", [True, False])
+def test_fine_tuning_keeps_the_init_batchnorm_statistics_unless_told(nus, tmp_path, freeze):
+    root, out, m_o = nus
+    teacher, _ = load_checkpoint(m_o)
+    path = _small(root, tmp_path / "s1", "incremental", init=str(m_o), step=1,
+                  freeze_bn=freeze)
+    model, _ = load_checkpoint(path)
+    before, after = _bn_stats(teacher), _bn_stats(model)
+    assert before and before.keys() == after.keys()
+    same = all(torch.equal(before[k], after[k]) for k in before)
+    assert same == freeze
+    # the weights learn either way
+    assert not torch.equal(teacher.state_dict()["head.normal.weight"],
+                           model.state_dict()["head.normal.weight"])
+
+
+def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
+    from real_mini import cli
+    from real_mini.training import trainer
+
+    seen = {}
+
+    def fake_train(cfg):
+        seen["cfg"] = cfg
+        return tmp_path / "o" / "model.pt"
+
+    monkeypatch.setattr(trainer, "train", fake_train)
+    cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
+              str(tmp_path / "o"), "--init", "m.pt", "--no-unknown-filter", "--no-freeze-bn"])
+    cfg = seen["cfg"]
+    assert cfg.pseudo_unknown_filter is False and cfg.freeze_bn is False
+    cli.main(["train", "--stage", "open", "--data", str(tmp_path), "--out",
+              str(tmp_path / "o"), "--init", "m.pt"])
+    assert seen["cfg"].pseudo_unknown_filter is True and seen["cfg"].freeze_bn is True

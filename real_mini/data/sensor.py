@@ -45,10 +45,6 @@ class SensorConfig:
     def n_beams(self) -> int:
         return int(sum(b[2] for b in self.beam_blocks))
 
-    @property
-    def n_rays(self) -> int:
-        return self.n_beams * self.n_azimuth
-
 
 # Velodyne HDL-64E S2 as in KITTI: +2.0 .. -8.33 deg (1/3 deg) and -8.83 .. -24.8 deg (1/2 deg).
 HDL64E = SensorConfig(

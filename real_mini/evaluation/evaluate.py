@@ -45,13 +45,6 @@ MC_SAMPLES = 5
 
 
 @torch.no_grad()
-def forward_scan(model: RealNet, scan: Scan, device: str = "cpu"):
-    points = torch.from_numpy(np.ascontiguousarray(scan.points, dtype=np.float32)).to(device)
-    batch = torch.zeros(len(points), dtype=torch.long, device=device)
-    return model(points, batch, 1), points, batch
-
-
-@torch.no_grad()
 def predict_scan(
     model: RealNet, scan: Scan, method: str, num_old: int, device: str = "cpu"
 ) -> dict:
@@ -59,10 +52,9 @@ def predict_scan(
 
     ``num_old`` (C) is needed by the upper bound, whose columns after C are novel.
     """
-    model.eval()
-    out, points, batch = forward_scan(model, scan, device)
+    out, points, batch = model.forward_scan(scan.points, device)
     closed = model.logits_closed(out)
-    pred = closed.argmax(1) + 1
+    pred = model.predict_closed(out)
     if method in ("closed", "msp"):
         score = 1.0 - F.softmax(closed, 1).max(1).values
     elif method == "maxlogit":
@@ -115,11 +107,12 @@ def collect(
 
 
 def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device: str = "cpu",
-                         rule: str = "f1", method: str = "real") -> float:
+                         rule: str = "f1", method: str = "real", max_scans: int | None = None
+                         ) -> float:
     """λ_th of Eq. 10 for THIS model on the val split: after IL step k the unknown score
     changes scale (measured: 0.075 for M_o, 0.72 after step 1), so every model needs its own.
     With no unknown class left, returns 1.0 + max score (nothing is flagged)."""
-    c = collect(model, val, split, method, device, step=model.config.num_promoted,
+    c = collect(model, val, split, method, device, max_scans, step=model.config.num_promoted,
                 desc=f"val threshold {method}")
     if not (c.target == UNKNOWN).any():
         return float(c.score.max(initial=0.0)) + 1.0
@@ -161,9 +154,8 @@ def evaluate_method(
     """One Tab. 1 row on ``test``, λ_th picked on ``val`` (best F1), and the test scores."""
     threshold = None
     if val is not None and method not in ("closed", "upper"):
-        cv = collect(model, val, split, method, device, max_scans, desc=f"val {method}")
-        if (cv.target == UNKNOWN).any():
-            threshold = pick_threshold(cv.target == UNKNOWN, cv.score, "f1")
+        threshold = pick_model_threshold(model, val, split, device, method=method,
+                                         max_scans=max_scans)
     ct = collect(model, test, split, method, device, max_scans, desc=f"test {method}")
     return oseg_metrics(ct, split, method, threshold), ct
 
@@ -208,8 +200,8 @@ def il_metrics(
     for i in tqdm(range(n), desc=f"eval IL step {step}", leave=False):
         scan = data[i]
         target = model_labels(scan, split, "eval", step=step)
-        out, _, _ = forward_scan(model.eval(), scan, device)
-        pred = (model.logits_closed(out).argmax(1) + 1).cpu().numpy()
+        out, _, _ = model.forward_scan(scan.points, device)
+        pred = model.predict_closed(out).cpu().numpy()
         pred = np.where(pred >= k, UNKNOWN, pred)  # a class not scored yet is a miss
         conf += confusion_matrix(np.where(target == UNKNOWN, IGNORE, target), pred, k)
     old = list(range(1, 1 + split.num_old))

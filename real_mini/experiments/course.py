@@ -7,7 +7,6 @@ Open3D renderer is never resampled.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -247,13 +246,6 @@ def synthesis_figure(scan: Scan, split: Split, seed: int = 0, p_syn: float = 1.0
                           f"after: {res.scales.size} car(s) rescaled -> unknown (pink)"],
                  legend=legend)
     return fig, res.scales
-
-
-def orbit_around(xyz: np.ndarray, mask: np.ndarray, distance: float = 24.0) -> Camera:
-    """An orbit camera looking at the masked points from the sensor's side."""
-    c = xyz[mask].mean(0) if mask.any() else np.zeros(3)
-    az = math.degrees(math.atan2(-c[1], -c[0]))
-    return Camera.orbit(az, 32.0, distance, center=tuple(float(v) for v in c))
 
 
 # ------------------------------------------------------------------ notebook 4

@@ -37,8 +37,13 @@ from real_mini.training.trainer import TrainConfig
 
 METHOD_NAMES = {"closed": "Closed-set", "upper": "Upper bound", "finetune": "Finetune",
                 "feature": "Feature extraction", "lwf": "LwF", "real": "REAL",
-                "real_th": "REAL, pseudo labels >= 0.9 confidence"}
-PSEUDO_THRESHOLD = 0.9
+                "real_th": "REAL, pseudo labels >= 0.9 confidence",
+                "real_nofilter": "REAL, no unknown filter on pseudo labels",
+                "real_bn": "REAL, BatchNorm statistics updated"}
+#: REAL's ablations in Tab. 3 / 4: run name -> the TrainConfig fields they change
+REAL_ABLATIONS = {"real_th": {"pseudo_threshold": 0.9},
+                  "real_nofilter": {"pseudo_unknown_filter": False},
+                  "real_bn": {"freeze_bn": False}}
 
 
 def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu",
@@ -62,8 +67,9 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
     for method in ("finetune", "feature", "lwf", "real"):
         paths[method] = str(train_or_reuse(cfg(f"il-{method}", ck["open-real"], n,
                                                method=method), force))
-    paths["real_th"] = str(train_or_reuse(cfg("il-real-th", ck["open-real"], n,
-                                              pseudo_threshold=PSEUDO_THRESHOLD), force))
+    for name, fields in REAL_ABLATIONS.items():
+        run = "il-" + name.replace("_", "-")
+        paths[name] = str(train_or_reuse(cfg(run, ck["open-real"], n, **fields), force))
     val, test = open_dataset(root, "val"), open_dataset(root, "test")
     table: dict[str, dict] = {}
     pseudo: dict[str, dict] = {}

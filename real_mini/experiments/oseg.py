@@ -60,8 +60,12 @@ DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
                       il_epochs=3),
-    "full": Protocol({"train": 60, "val": 10, "test": 16}, 16, 4, 16, sweeps=SWEEPS,
-                     il_epochs=4),
+    # closed 32 epochs: 16 left M_c underfit (nuScenes world: val mIoU_old 38.3 vs 41.6, the
+    # train scans no better than val), and M_c's errors become the pseudo labels of IL.
+    # IL 8 epochs: on a 40-scan val split the sequential run ends at mIoU_novel 12.7 vs 11.6
+    # (4 epochs) and 5.0 at lr 2e-4 (measured; test never looked at)
+    "full": Protocol({"train": 60, "val": 10, "test": 16}, 32, 4, 32, sweeps=SWEEPS,
+                     il_epochs=8),
 }
 
 

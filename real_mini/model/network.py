@@ -13,6 +13,7 @@ import pickle
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -75,6 +76,19 @@ class RealNet(nn.Module):
 
     def forward(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int) -> HeadOutput:
         return self.head(self.backbone(points, batch, batch_size))
+
+    @torch.no_grad()
+    def forward_scan(self, points: np.ndarray, device: str = "cpu"
+                     ) -> tuple[HeadOutput, torch.Tensor, torch.Tensor]:
+        """One scan's (N, 4) points through the model in eval mode: (output, points, batch)."""
+        self.eval()
+        pts = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32)).to(device)
+        batch = torch.zeros(len(pts), dtype=torch.long, device=device)
+        return self(pts, batch, 1), pts, batch
+
+    def predict_closed(self, out: HeadOutput) -> torch.Tensor:
+        """Eq. 9 / Eq. 14: the closed-set class in model ids (closed column c is id c + 1)."""
+        return self.logits_closed(out).argmax(1) + 1
 
     def promote(self, n: int) -> None:
         self.head.promote(n)

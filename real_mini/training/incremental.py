@@ -77,12 +77,9 @@ def pseudo_labels(
     discovered objects only, :mod:`real_mini.evaluation.discovery`);
     ``unknown_threshold`` is the teacher's λ_th (Eq. 10), None keeps every point.
     """
-    teacher.eval()
-    points = torch.from_numpy(np.ascontiguousarray(scan.points, dtype=np.float32)).to(device)
-    batch = torch.zeros(len(points), dtype=torch.long, device=device)
-    out = teacher(points, batch, 1)
-    conf, pred = F.softmax(teacher.logits_closed(out), 1).max(1)
-    pred = pred + 1  # closed-set column c is model id c + 1
+    out, _, _ = teacher.forward_scan(scan.points, device)
+    conf = F.softmax(teacher.logits_closed(out), 1).max(1).values
+    pred = teacher.predict_closed(out)
     if unknown_threshold is not None and out.redundant is not None:
         unknown = F.softmax(teacher.logits_open(out), 1)[:, UNKNOWN]
         pred = torch.where(unknown >= unknown_threshold, UNKNOWN, pred)

@@ -89,6 +89,11 @@ class TrainConfig:
     pseudo_threshold: float | None = None  # min confidence of a pseudo label (None: keep all)
     novel_labels: str | None = None  # .npz of per-scan new-class labels replacing the GT
     pseudo_unknown_filter: bool = True  # drop pseudo labels the teacher flags unknown (Eq. 10)
+    # incremental: rescale the objects of K_syn (Eq. 11 as written) or of the step's new
+    # classes only (the reference code, with p_syn 0.2) into unknowns
+    il_synthesis: str = "k_syn"
+    # fine-tuning stages (open, incremental) keep the BatchNorm statistics of their init
+    freeze_bn: bool = True
     lwf_temperature: float = 2.0
     lwf_weight: float = 1.0
     model: dict = field(default_factory=dict)  # ModelConfig overrides (e.g. widths)
@@ -104,6 +109,8 @@ class TrainConfig:
             raise ConfigError(f"method {self.method!r} unknown; use one of {', '.join(IL_METHODS)}")
         if self.epochs < 1 or self.batch_size < 1:
             raise ConfigError("epochs and batch_size must be >= 1")
+        if self.il_synthesis not in ("k_syn", "new"):
+            raise ConfigError(f"il_synthesis {self.il_synthesis!r} unknown; use k_syn or new")
         if self.synthesis not in ("plain", "ground", "none"):
             raise ConfigError(f"synthesis {self.synthesis!r} unknown; use plain, ground or none")
 
@@ -201,8 +208,11 @@ def make_sample(
     syn = np.zeros(len(labels), bool)
     synthesize = cfg.stage == "open" or (cfg.stage == "incremental" and cfg.method == "real")
     if synthesize and cfg.synthesis != "none" and scan.instance is not None:
+        ids = split.model_ids(split.k_syn)
+        if cfg.stage == "incremental" and cfg.il_synthesis == "new":
+            ids = list(range(1 + split.num_old + known, 1 + split.num_old + cfg.step))
         res = synthesize_unknowns(
-            points, labels, scan.instance, split.model_ids(split.k_syn), rng,
+            points, labels, scan.instance, ids, rng,
             p_syn=cfg.p_syn, min_points=cfg.min_points, mode=cfg.synthesis,
         )
         points, labels, syn = res.points, res.labels, res.mask
@@ -300,6 +310,21 @@ def pseudo_label_quality(scans, labels: list[np.ndarray], split: Split, step: in
             "accuracy": round(correct / max(covered, 1), 4)}
 
 
+def keep_batchnorm_statistics(model: torch.nn.Module) -> None:
+    """Normalise with the running statistics of the init model, in training as at test.
+
+    With one scan per batch the running statistics are an average over the last
+    few scans only: measured on the nuScenes world, the val road IoU of M_o
+    swung between 68 and 94 from one epoch to the next, and one epoch of
+    fine-tuning with ground-truth labels took it from 93 to 9 (recomputing the
+    statistics on the train split brought it back to 84). The affine weights
+    still learn; only the statistics stay put.
+    """
+    for m in model.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.eval()
+
+
 def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     """Run one stage; returns the path of the final checkpoint ``<out>/model.pt``."""
     out = Path(cfg.out)
@@ -379,6 +404,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         model.train()
         if cfg.stage == "incremental" and cfg.method == "feature":
             model.backbone.eval()  # frozen f: batch-norm statistics stay those of M_o
+        elif cfg.freeze_bn and cfg.stage in ("open", "incremental"):
+            keep_batchnorm_statistics(model)
         sums: dict[str, float] = {}
         t0 = time.time()
         batches = [order[i : i + cfg.batch_size] for i in range(0, n_scans, cfg.batch_size)]
