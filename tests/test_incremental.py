@@ -150,3 +150,28 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
     cli.main(["train", "--stage", "open", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt"])
     assert seen["cfg"].pseudo_unknown_filter is True and seen["cfg"].freeze_bn is True
+
+
+@pytest.mark.parametrize("il_synthesis", ["k_syn", "new"])
+def test_il_synthesis_rescales_k_syn_or_only_the_new_class(nus, il_synthesis):
+    from real_mini.training.trainer import make_sample
+
+    root, _, _ = nus
+    scans = open_dataset(root, "train")
+    split = NUSCENES_SPLIT
+    cfg = TrainConfig(stage="incremental", data=str(root), out="unused", world="nuscenes",
+                      init="m.pt", step=1, p_syn=1.0, min_points=1, augment=False,
+                      il_synthesis=il_synthesis)
+    k_syn, new = set(split.model_ids(split.k_syn)), {split.num_old + 1}
+    rescaled = set()
+    for i in range(len(scans)):
+        scan = scans[i]
+        # every class labelled, as merged pseudo labels + new-class GT would be
+        full = model_labels(scan, split, "upper")
+        _, labels, syn = make_sample(scan, split, cfg, np.random.default_rng(0), full, known=0)
+        assert (labels[syn] == UNKNOWN).all()
+        rescaled |= set(np.unique(full[syn]).tolist())
+    want = k_syn if il_synthesis == "k_syn" else new
+    assert rescaled and rescaled <= want
+    with pytest.raises(ConfigError, match="il_synthesis"):
+        TrainConfig(stage="open", data="d", out="o", init="m", il_synthesis="all")

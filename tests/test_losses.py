@@ -59,3 +59,36 @@ def test_closed_loss_shifts_model_ids():
     target = torch.tensor([1, IGNORE])
     loss, _ = closed_loss(logits, target)
     assert math.isclose(loss.item(), -F.log_softmax(logits[0], 0)[0].item(), rel_tol=1e-6)
+
+
+def test_lovasz_softmax_on_hard_predictions_is_one_minus_iou():
+    import numpy as np
+    from sklearn.metrics import jaccard_score
+
+    from real_mini.training.losses import lovasz_softmax
+
+    rng = np.random.default_rng(0)
+    target = rng.integers(0, 4, 300)
+    pred = np.where(rng.random(300) < 0.7, target, rng.integers(0, 5, 300))
+    probs = F.one_hot(torch.from_numpy(pred), 5).double()
+    loss = lovasz_softmax(probs, torch.from_numpy(target))
+    # classes present in the target only (class 4 is predicted but never the truth)
+    iou = jaccard_score(target, pred, labels=[0, 1, 2, 3], average=None)
+    assert math.isclose(loss.item(), float(np.mean(1 - iou)), rel_tol=1e-9)
+
+
+def test_lovasz_softmax_ignores_void_and_is_differentiable():
+    from real_mini.training.losses import lovasz_softmax
+
+    logits = torch.randn(40, 3, requires_grad=True)
+    target = torch.randint(0, 3, (40,))
+    target[:5] = IGNORE
+    loss = lovasz_softmax(F.softmax(logits, 1), target)
+    loss.backward()
+    assert 0 < loss.item() < 1 and logits.grad.abs().sum() > 0
+    perfect = F.one_hot(target.clamp(min=0), 3).double()
+    assert lovasz_softmax(perfect, target).item() == 0.0
+    # the closed-set loss adds it on top of the CE when asked
+    total, parts = closed_loss(logits, torch.where(target == IGNORE, target, target + 1),
+                               lovasz=1.0)
+    assert math.isclose(parts["loss"], parts["ce"] + parts["lovasz"], rel_tol=1e-6)

@@ -86,8 +86,9 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
         init, steps = ck["open-real"], []
         for k in range(1, n + 1):
             init = str(train_or_reuse(cfg(f"il-seq-{k}", init, k), force))
-            model, _ = load_checkpoint(init, split=split)
+            model, payload = load_checkpoint(init, split=split)
             steps.append({"step": k, "checkpoint": init,
+                          "pseudo_labels": payload.get("pseudo_label_quality"),
                           "test": il_metrics(model, test, split, n, device)})
         result["sequential"] = steps
         il_figures(result, oseg, out / "renders", device)
@@ -188,4 +189,10 @@ def il_markdown(result: dict, split: Split) -> str:
             cells = ["–" if r["iou"].get(c) is None else f"{r['iou'][c]:.1f}" for c in classes]
             cells += [f"{r['miou']:.1f}", f"{r['miou_novel']:.1f}", f"{r['miou_old']:.1f}"]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        quality = [(s["step"], s.get("pseudo_labels")) for s in result["sequential"]]
+        if all(q for _, q in quality):
+            lines += ["", "Pseudo labels of each step (from the previous model, on the training "
+                      "scans): " + "; ".join(
+                          f"step {k}: coverage {100 * q['coverage']:.1f} %, accuracy "
+                          f"{100 * q['accuracy']:.1f} %" for k, q in quality)]
     return "\n".join(lines) + "\n"

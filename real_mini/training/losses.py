@@ -72,9 +72,11 @@ def oseg_loss(
 
 
 def closed_loss(
-    logits: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None
+    logits: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None,
+    lovasz: float = 0.0,
 ) -> tuple[torch.Tensor, dict]:
-    """Cross-entropy of a closed-set model; ``logits`` are (N, C) for model ids 1..C.
+    """Cross-entropy of a closed-set model (+ ``lovasz`` x Lovász-softmax, as Cylinder3D);
+    ``logits`` are (N, C) for model ids 1..C.
 
     ``weight`` is indexed by model id (entry 0, the unknown, is unused here).
     """
@@ -84,7 +86,38 @@ def closed_loss(
         return logits.sum() * 0.0, {"loss": 0.0}
     w = None if weight is None else weight[1 : 1 + logits.shape[1]]
     loss = F.cross_entropy(logits[valid], t[valid], weight=w)
-    return loss, {"loss": loss.item()}
+    if lovasz <= 0:
+        return loss, {"loss": loss.item()}
+    lz = lovasz_softmax(F.softmax(logits[valid], 1), t[valid])
+    total = loss + lovasz * lz
+    return total, {"loss": total.item(), "ce": loss.item(), "lovasz": lz.item()}
+
+
+def lovasz_softmax(probs: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Lovász-softmax (Berman et al., CVPR 2018), the second term of Cylinder3D's loss.
+
+    A convex surrogate of 1 - IoU per class: sort each class's errors |fg - p|
+    in decreasing order and weight them by the discrete gradient of the
+    Jaccard loss along that order. On hard (one-hot) probabilities it equals
+    the mean over present classes of 1 - IoU exactly (tested against
+    scikit-learn). ``probs`` is (N, K) softmax output, ``target`` holds column
+    indices (IGNORE skipped). Classes absent from ``target`` are left out.
+    """
+    valid = target != IGNORE
+    probs, target = probs[valid], target[valid]
+    if target.numel() == 0:
+        return probs.sum() * 0.0
+    fg = F.one_hot(target, probs.shape[1]).to(probs.dtype)
+    present = fg.sum(0) > 0
+    fg, probs = fg[:, present], probs[:, present]
+    errors, order = (fg - probs).abs().sort(0, descending=True)
+    fg_sorted = fg.gather(0, order)
+    total = fg_sorted.sum(0)
+    intersection = total - fg_sorted.cumsum(0)
+    union = total + (1.0 - fg_sorted).cumsum(0)
+    jaccard = 1.0 - intersection / union
+    grad = torch.cat([jaccard[:1], jaccard[1:] - jaccard[:-1]], 0)
+    return (errors * grad).sum(0).mean()
 
 
 def class_weights(labels: list, num_ids: int, power: float = 0.5) -> torch.Tensor:

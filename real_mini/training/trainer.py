@@ -78,6 +78,7 @@ class TrainConfig:
     synthesis: str = "plain"  # plain | ground | none
     min_points: int = 20
     class_weight_power: float = 0.5  # CE class weights = freq^-power (0: unweighted)
+    lovasz: float = 0.0  # closed / upper: weight of a Lovász-softmax term (Cylinder3D: 1)
     augment: bool = True
     seed: int = 0
     device: str = "cpu"
@@ -238,7 +239,8 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
         return oseg_loss(model.logits_open(out_h), labels, syn, cfg.lambda_cal, cfg.lambda_syn,
                          weight)
     closed = model.logits_closed(out_h)
-    loss, parts = closed_loss(closed, labels, weight)
+    lovasz = cfg.lovasz if cfg.stage in ("closed", "upper") else 0.0
+    loss, parts = closed_loss(closed, labels, weight, lovasz)
     if cfg.stage == "incremental" and cfg.method == "lwf":
         with torch.no_grad():
             old = teacher.logits_closed(teacher(points, batch, batch_size))
