@@ -203,6 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
                    action=argparse.BooleanOptionalAction, default=None,
                    help="incremental: no pseudo label where the teacher flags unknown (Eq. 10;"
                         " default on)")
+    t.add_argument("--il-synthesis", dest="il_synthesis", choices=("k_syn", "new"),
+                   help="incremental: rescale K_syn objects (Eq. 11, default) or only the new "
+                        "class's (reference code)")
     t.add_argument("--freeze-bn", dest="freeze_bn", action=argparse.BooleanOptionalAction,
                    default=None, help="open/incremental: keep the init model's BatchNorm "
                                       "statistics (default on)")

@@ -89,6 +89,7 @@ def test_lovasz_softmax_ignores_void_and_is_differentiable():
     perfect = F.one_hot(target.clamp(min=0), 3).double()
     assert lovasz_softmax(perfect, target).item() == 0.0
     # the closed-set loss adds it on top of the CE when asked
-    total, parts = closed_loss(logits, torch.where(target == IGNORE, target, target + 1),
-                               lovasz=1.0)
+    model_ids = torch.where(target == IGNORE, target, target + 1)  # closed column c = id c + 1
+    total, parts = closed_loss(logits, model_ids, lovasz=1.0)
     assert math.isclose(parts["loss"], parts["ce"] + parts["lovasz"], rel_tol=1e-6)
+    assert math.isclose(parts["lovasz"], loss.item(), rel_tol=1e-6)

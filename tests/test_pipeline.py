@@ -111,3 +111,40 @@ def test_finished_runs_are_reused_and_never_silently_replaced(tiny_world, tmp_pa
     with pytest.raises(ConfigError, match="another config"):
         train_or_reuse(other)
     assert path.stat().st_mtime_ns == stamp
+
+
+def test_resume_with_another_config_is_refused_naming_the_field(tiny_world, tmp_path):
+    import shutil
+
+    from real_mini.errors import ConfigError
+
+    _closed(tiny_world, tmp_path / "a", 1)
+    (tmp_path / "c").mkdir()
+    shutil.copy(tmp_path / "a" / "epoch_01.pt", tmp_path / "c" / "last.pt")
+    # 1 -> 3 epochs would restore a cosine schedule that already ended at epoch 1
+    with pytest.raises(ConfigError, match=r"epochs: 1 -> 3"):
+        _closed(tiny_world, tmp_path / "c", 3, resume=True)
+
+
+def test_runs_saved_before_a_field_existed_compare_with_their_old_behaviour(tiny_world):
+    from dataclasses import asdict
+
+    from real_mini.training.trainer import config_differences
+
+    closed = TrainConfig(stage="closed", data=str(tiny_world), out="o")
+    saved = {k: v for k, v in asdict(closed).items() if k not in ("freeze_bn", "lovasz")}
+    # closed-set runs never used the new fields: same config, reused ...
+    assert config_differences(saved, closed) == []
+    # ... an open run of that time updated its BatchNorm statistics: not the same run
+    opened = TrainConfig(stage="open", data=str(tiny_world), out="o", init="m.pt")
+    saved = {k: v for k, v in asdict(opened).items() if k != "freeze_bn"}
+    assert config_differences(saved, opened) == ["freeze_bn: False -> True"]
+
+
+def test_lovasz_is_refused_where_the_stage_loss_has_no_place_for_it():
+    from real_mini.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="closed / upper only"):
+        TrainConfig(stage="open", data="d", out="o", init="m", lovasz=1.0)
+    with pytest.raises(ConfigError, match=">= 0"):
+        TrainConfig(stage="closed", data="d", out="o", lovasz=-1.0)

@@ -156,7 +156,8 @@ def evaluate_method(
     if val is not None and method not in ("closed", "upper"):
         threshold = pick_model_threshold(model, val, split, device, method=method,
                                          max_scans=max_scans)
-    ct = collect(model, test, split, method, device, max_scans, desc=f"test {method}")
+    ct = collect(model, test, split, method, device, max_scans, desc=f"test {method}",
+                 step=model.config.num_promoted)
     return oseg_metrics(ct, split, method, threshold), ct
 
 

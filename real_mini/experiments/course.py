@@ -261,17 +261,22 @@ def closed_predictions_figure(models: dict[str, RealNet], scan: Scan, split: Spl
 
 
 def pseudo_label_figure(teacher: RealNet, scan: Scan, split: Split, step: int = 1,
-                        threshold: float | None = None) -> tuple[Figure, dict]:
+                        threshold: float | None = None, unknown_threshold: float | None = None
+                        ) -> tuple[Figure, dict]:
     """Eq. 12-13 on one scan: GT of the new class only | pseudo labels of M_o | merged.
 
-    Returns the figure and, per panel, the share of the scan's points that carry a label.
+    ``unknown_threshold`` is M_o's λ_th: points it flags unknown get no pseudo
+    label, as in training. Returns the figure and, per panel, the share of the
+    scan's points that carry a label.
     """
     from real_mini.training.incremental import pseudo_labels
 
     given = model_labels(scan, split, "incremental", step=step)
     nothing = np.full(len(scan), IGNORE, dtype=np.int64)
-    pseudo = pseudo_labels(teacher, scan, split, step, 0, threshold, given=nothing)
-    merged = pseudo_labels(teacher, scan, split, step, 0, threshold)
+    pseudo = pseudo_labels(teacher, scan, split, step, 0, threshold, given=nothing,
+                           unknown_threshold=unknown_threshold)
+    merged = pseudo_labels(teacher, scan, split, step, 0, threshold,
+                           unknown_threshold=unknown_threshold)
     cam = focus_camera(scan.xyz, given != IGNORE, distance=30.0)
     fig = prediction_panels(scan.xyz, [given, pseudo, merged],
                             ["given: labels of the new class only (Y_nv)",
@@ -296,17 +301,20 @@ def il_table(models: dict[str, RealNet], data: LidarDataset, split: Split, step:
 
 
 def pseudo_label_sweep(teacher: RealNet, data: LidarDataset, split: Split,
-                       thresholds: list[float | None], step: int = 1) -> dict:
+                       thresholds: list[float | None], step: int = 1,
+                       unknown_threshold: float | None = None) -> dict:
     """Coverage and accuracy of the merged labels (Eq. 12) per confidence threshold.
 
     Coverage: share of labelled points that get a training label; accuracy: how
     often that label is right (the new class's GT is always right). No training.
+    ``unknown_threshold``: M_o's λ_th, as in training (None: no unknown filter).
     """
     from real_mini.training.incremental import pseudo_labels
     from real_mini.training.trainer import pseudo_label_quality
 
     scans = [data[i] for i in range(len(data))]
-    return {th: pseudo_label_quality(scans, [pseudo_labels(teacher, s, split, step, 0, th)
+    return {th: pseudo_label_quality(scans, [pseudo_labels(teacher, s, split, step, 0, th,
+                                                           unknown_threshold=unknown_threshold)
                                              for s in scans], split, step)
             for th in thresholds}
 
@@ -328,10 +336,8 @@ def synthetic_unknown_auroc(models: dict[str, RealNet], data: LidarDataset, spli
                                   split.model_ids(split.k_syn), np.random.default_rng([seed, i]),
                                   p_syn=1.0)
         keep = res.labels != IGNORE
-        pts = torch.from_numpy(np.ascontiguousarray(res.points, dtype=np.float32))
-        batch = torch.zeros(len(pts), dtype=torch.long)
         for name, model in models.items():
-            prob = F.softmax(model.eval().logits_open(model(pts, batch, 1)), 1)[:, UNKNOWN]
+            prob = F.softmax(model.logits_open(model.forward_scan(res.points)[0]), 1)[:, UNKNOWN]
             out[name][0].append(res.mask[keep])
             out[name][1].append(prob.numpy()[keep])
     return {name: round(100 * open_set_metrics(np.concatenate(t), np.concatenate(s))["auroc"], 1)

@@ -5,8 +5,11 @@
   evaluated on val and test (mIoU, mIoU_novel, mIoU_old);
 * Tab. 5 / Fig. 7: the nuScenes world learns its four novel classes one at a
   time (REAL_1 .. REAL_4), each step from the previous model, with per-class IoU;
-* the pseudo-label confidence threshold (the reference code uses none) and
-  the rendered strip GT | closed-set | open-set | after each IL step.
+* REAL's ablations (:data:`REAL_ABLATIONS`): a pseudo-label confidence
+  threshold (the reference code uses none), no unknown filter on the pseudo
+  labels, BatchNorm statistics updated during IL (the last two in the full
+  protocol only);
+* the rendered strip GT | closed-set | open-set | after each IL step.
 
 Models come from :mod:`real_mini.experiments.oseg` (M_c, M_o, the upper
 bound) and are reused when already trained.
@@ -39,7 +42,7 @@ METHOD_NAMES = {"closed": "Closed-set", "upper": "Upper bound", "finetune": "Fin
                 "feature": "Feature extraction", "lwf": "LwF", "real": "REAL",
                 "real_th": "REAL, pseudo labels >= 0.9 confidence",
                 "real_nofilter": "REAL, no unknown filter on pseudo labels",
-                "real_bn": "REAL, BatchNorm statistics updated"}
+                "real_bn": "REAL, BatchNorm statistics updated in IL"}
 #: REAL's ablations in Tab. 3 / 4: run name -> the TrainConfig fields they change
 REAL_ABLATIONS = {"real_th": {"pseudo_threshold": 0.9},
                   "real_nofilter": {"pseudo_unknown_filter": False},
@@ -68,6 +71,8 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
         paths[method] = str(train_or_reuse(cfg(f"il-{method}", ck["open-real"], n,
                                                method=method), force))
     for name, fields in REAL_ABLATIONS.items():
+        if name != "real_th" and not proto.ablations:
+            continue  # the quick protocol keeps its 10-minute budget
         run = "il-" + name.replace("_", "-")
         paths[name] = str(train_or_reuse(cfg(run, ck["open-real"], n, **fields), force))
     val, test = open_dataset(root, "val"), open_dataset(root, "test")

@@ -13,7 +13,7 @@ import dataclasses
 import json
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +35,7 @@ from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import pr_roc_curves, score_histograms, sweep_plot
 from real_mini.rendering.views import prediction_panels
-from real_mini.training.trainer import TrainConfig, train
+from real_mini.training.trainer import TrainConfig, config_differences, train
 
 
 @dataclass
@@ -69,18 +69,13 @@ PROTOCOLS = {
 }
 
 
-def _same_config(a: dict, b: dict) -> bool:
-    ignore = {"resume", "threads", "device"}
-    return {k: v for k, v in a.items() if k not in ignore} == \
-        {k: v for k, v in b.items() if k not in ignore}
-
-
 def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
     """Train ``cfg`` unless a finished run of the same config exists; resume a broken one."""
     out = Path(cfg.out)
     saved = out / "train_config.json"
     if (out / "model.pt").exists() and saved.exists():
-        same = _same_config(json.loads(saved.read_text()), json.loads(json.dumps(asdict(cfg))))
+        diff = config_differences(json.loads(saved.read_text()), cfg)
+        same = not diff
         # a run trained from an older version of its init checkpoint is stale
         init = Path(cfg.init) if cfg.init else None
         stale = init is not None and init.exists() and (
@@ -88,7 +83,8 @@ def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
         if same and not stale:
             return out / "model.pt"
         if not force:
-            why = "was trained from an older --init" if same else "holds a run of another config"
+            why = ("was trained from an older --init" if same else
+                   f"holds a run of another config ({'; '.join(diff)})")
             raise ConfigError(f"{out} {why}; pass --force to retrain it")
         shutil.rmtree(out)
     elif (out / "last.pt").exists():

@@ -2,10 +2,11 @@
 
 In an incremental step only the newly introduced classes are labelled. REAL
 keeps the old classes alive with **pseudo labels** (Eq. 12-13): the previous
-model's prediction on every point the annotation leaves void, merged with the
-ground truth of the new classes (which always wins). The merged labels then
-drive the same losses as OSeg (Eq. 11: L_cal + λ_syn L_syn), so M_i stays
-open-set.
+model's prediction on every point the step's annotation leaves unlabelled
+(except the data set's own void points and the points the previous model flags
+unknown), merged with the ground truth of the new classes (which always wins).
+The merged labels then drive the same losses as OSeg (Eq. 11: L_cal + λ_syn
+L_syn), so M_i stays open-set.
 
 Decisions (DESIGN.md Sec. 3):
 

@@ -3,11 +3,14 @@
 Each stage is one function of a :class:`TrainConfig`, the same object the CLI
 builds from its flags (``real-mini train --stage closed|open|upper ...``):
 
-* ``closed``: cross-entropy on the old classes, novel labels void (Sec. 5.1);
+* ``closed``: cross-entropy on the old classes, novel labels void (Sec. 5.1),
+  optionally + a Lovász-softmax term (``lovasz``, as Cylinder3D);
 * ``open``: M_c -> M_o. The closed-set weights are loaded, r redundancy
-  classifiers are added (random init) and the WHOLE network is fine-tuned with
+  classifiers are added (random init) and the whole network is fine-tuned with
   L = L_cal + λ_syn L_syn (Eq. 8) on scans with synthesized unknowns (Sec. 4.2),
-  as the reference code does (Adam 1e-3, all layers);
+  as the reference code does (Adam 1e-3, all layers), except that the
+  BatchNorm statistics of M_c are kept (``freeze_bn``, see
+  :func:`keep_batchnorm_statistics`);
 * ``upper``: a closed-set model trained with the novel labels too (Tab. 1);
 * ``incremental``: M_o -> M_i (Sec. 4.3). ``step`` novel classes are known
   afterwards; the RCs of the new classes are promoted (Eq. 3) and trained with
@@ -90,8 +93,8 @@ class TrainConfig:
     pseudo_threshold: float | None = None  # min confidence of a pseudo label (None: keep all)
     novel_labels: str | None = None  # .npz of per-scan new-class labels replacing the GT
     pseudo_unknown_filter: bool = True  # drop pseudo labels the teacher flags unknown (Eq. 10)
-    # incremental: rescale the objects of K_syn (Eq. 11 as written) or of the step's new
-    # classes only (the reference code, with p_syn 0.2) into unknowns
+    # incremental: rescale the objects of K_syn (Eq. 11 as written) or only those of the
+    # step's new classes (the reference code's choice; it also lowers p_syn to 0.2) into unknowns
     il_synthesis: str = "k_syn"
     # fine-tuning stages (open, incremental) keep the BatchNorm statistics of their init
     freeze_bn: bool = True
@@ -110,6 +113,11 @@ class TrainConfig:
             raise ConfigError(f"method {self.method!r} unknown; use one of {', '.join(IL_METHODS)}")
         if self.epochs < 1 or self.batch_size < 1:
             raise ConfigError("epochs and batch_size must be >= 1")
+        if self.lovasz < 0:
+            raise ConfigError(f"lovasz must be >= 0, got {self.lovasz}")
+        if self.lovasz > 0 and self.stage not in ("closed", "upper"):
+            raise ConfigError("lovasz applies to --stage closed / upper only (the open and "
+                              "incremental losses are Eq. 8 / Eq. 11)")
         if self.il_synthesis not in ("k_syn", "new"):
             raise ConfigError(f"il_synthesis {self.il_synthesis!r} unknown; use k_syn or new")
         if self.synthesis not in ("plain", "ground", "none"):
@@ -137,6 +145,25 @@ class TrainConfig:
                 raise ConfigError(f"train config field {key!r} must be {want}, got "
                                   f"{type(value).__name__} {value!r}")
         return cls(**d)
+
+
+#: fields added after runs were already saved, with the behaviour those runs had
+LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "il_synthesis": "k_syn",
+                   "lovasz": 0.0}
+#: fields that change where or how fast a run trains, not what it learns
+RUNTIME_FIELDS = {"resume", "threads", "device", "out"}
+#: of those new fields, the ones a stage never reads
+UNUSED_BY_STAGE = {"closed": {"freeze_bn", "il_synthesis"}, "upper": {"freeze_bn", "il_synthesis"},
+                   "open": {"il_synthesis", "lovasz"}, "incremental": {"lovasz"}}
+
+
+def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
+    """The fields (``name: saved -> now``) in which a saved run's config differs from ``cfg``."""
+    now = json.loads(json.dumps(asdict(cfg)))
+    old = {**LEGACY_DEFAULTS, **saved}
+    ignore = RUNTIME_FIELDS | UNUSED_BY_STAGE.get(cfg.stage, set())
+    keys = sorted((set(old) | set(now)) - ignore)
+    return [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys if old.get(k) != now.get(k)]
 
 
 def _split_for(cfg: TrainConfig) -> Split:
@@ -392,6 +419,10 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
             stale.unlink()
     if cfg.resume and last.exists():
         payload = read_checkpoint(last)
+        diff = config_differences(payload.get("train_config", {}), cfg)
+        if diff:  # a resumed schedule or BN mode would silently change half-way
+            raise ConfigError(f"{last} was started with another config ({'; '.join(diff)}); "
+                              "resume it with the same settings, or choose another --out")
         load_weights(model, payload["state_dict"], str(last))
         opt.load_state_dict(payload["optimizer"])
         sched.load_state_dict(payload["scheduler"])
