@@ -175,3 +175,24 @@ def test_il_synthesis_rescales_k_syn_or_only_the_new_class(nus, il_synthesis):
     assert rescaled and rescaled <= want
     with pytest.raises(ConfigError, match="il_synthesis"):
         TrainConfig(stage="open", data="d", out="o", init="m", il_synthesis="all")
+
+
+def test_render_strip_writes_its_png_and_leaves_every_checkpoint_alone(nus, tmp_path):
+    # regression: the strip once saved itself over the last step's model.pt
+    from real_mini.errors import RenderError
+    from real_mini.experiments.incremental import render_strip
+    from real_mini.rendering.figures import save_png
+
+    root, out, m_o = nus
+    s1 = _small(root, tmp_path / "s1", "incremental", init=str(m_o), step=1)
+    before = s1.read_bytes()
+    oseg = {"data": str(root), "checkpoints": {"closed": str(out / "closed" / "model.pt"),
+                                               "open-real": str(m_o)}}
+    result = {"sequential": [{"step": 1, "checkpoint": str(s1)}]}
+    png = render_strip(result, oseg, NUSCENES_SPLIT, open_dataset(root, "test"),
+                       tmp_path / "strip.png")
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert s1.read_bytes() == before
+    with pytest.raises(RenderError, match=r"\.png"):
+        save_png(np.zeros((2, 2, 3), np.uint8), s1)
+    assert s1.read_bytes() == before

@@ -153,8 +153,8 @@ def render_strip(result: dict, oseg: dict, split: Split, test, path: Path,
     models = [("open-set M_o (unknown pink)", oseg["checkpoints"]["open-real"])]
     models += [(f"REAL_{s['step']}: + {split.novel[s['step'] - 1]}", s["checkpoint"])
                for s in result["sequential"]]
-    for title, path in models:
-        m, _ = load_checkpoint(path)
+    for title, checkpoint in models:
+        m, _ = load_checkpoint(checkpoint)
         th = pick_model_threshold(m, val, split, device)  # λ_th of each model, on val
         out = predict_scan(m, scan, "real", split.num_old, device)
         labels.append(predict_open(out["pred"], out["score"], th))

@@ -107,7 +107,10 @@ def save_png(fig_or_array: Figure | np.ndarray, path: str | os.PathLike, dpi: in
     a crashed run) never sees a half-written image. Parent folders are created.
     """
     from real_mini.data.formats import atomic_path
+    from real_mini.errors import RenderError
 
+    if Path(path).suffix.lower() != ".png":  # never replace a checkpoint or a scan by an image
+        raise RenderError(f"{path}: a figure goes to a .png path")
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         if isinstance(fig_or_array, Figure):
             fig_or_array.savefig(f, format="png", dpi=dpi or fig_or_array.dpi,
