@@ -1,7 +1,8 @@
 """``real-mini figures``: the foundation figures of ``renders/``, headless and deterministic.
 
 * ``world_vs_real.png``: a synthetic KITTI-world scan next to a real SemanticKITTI
-  scan (when ``shared/real_scans`` is there), same camera, same palette;
+  scan, same camera, same palette (``world_synthetic.png``, the synthetic scan
+  alone, where ``shared/real_scans`` is missing);
 * ``worlds_birdseye.png``: both synthetic worlds from above;
 * ``cameras.png``: one scan through the three cameras (chase, bird's-eye, orbit);
 * ``remission.png``: the remission channel with its colour bar.
@@ -39,7 +40,8 @@ def foundation_figures(out: str | Path = "renders", seed: int = 0) -> list[Path]
         titles.append(f"real SemanticKITTI {r.name} ({len(r):,} points)")
     images = [render_scan(s, SEMANTIC_KITTI, "label", chase) for s in scans]
     fig = panels(images, titles, legend=_legend(SEMANTIC_KITTI, scans))
-    written.append(save_png(fig, out / "world_vs_real.png"))
+    # without the real scans the comparison cannot be drawn: never replace the committed one
+    written.append(save_png(fig, out / ("world_vs_real.png" if real else "world_synthetic.png")))
 
     bev = [render_scan(kitti, SEMANTIC_KITTI, "label", Camera.birdseye(kitti.xyz), point_size=2),
            render_scan(nus, NUSCENES, "label", Camera.birdseye(nus.xyz), point_size=3)]
