@@ -23,13 +23,18 @@ from real_mini.evaluation.metrics import open_set_metrics
 from real_mini.model.network import RealNet, load_checkpoint
 from real_mini.rendering.camera import Camera
 from real_mini.rendering.colors import score_colors
-from real_mini.rendering.figures import legend_for, panels
+from real_mini.rendering.figures import panels
 from real_mini.rendering.renderer import render_points, scan_colors
-from real_mini.rendering.views import focus_camera, prediction_panels
+from real_mini.rendering.views import (
+    class_legend,
+    focus_camera,
+    prediction_colors,
+    prediction_legend,
+    prediction_panels,
+)
 from real_mini.training.losses import calibration_loss
 from real_mini.training.synthesis import synthesize_unknowns
 from real_mini.training.trainer import TrainConfig
-from real_mini.widgets.explorer import prediction_rgb as prediction_colors
 
 REPO = Path(__file__).resolve().parents[2]
 #: where the lead ships pre-trained course checkpoints (``kitti_closed.pt``, ``kitti_open.pt``).
@@ -103,13 +108,6 @@ def scan_summary(scan: Scan, taxonomy: Taxonomy) -> dict:
     return out
 
 
-def class_legend(taxonomy: Taxonomy, scans: list[Scan]) -> list:
-    """Legend entries (name, rgb) of the training classes present in ``scans``."""
-    ids = np.unique(np.concatenate([taxonomy.lut()[s.semantic] for s in scans]))
-    ids = [int(i) for i in ids if i > 0]
-    return legend_for([taxonomy.class_names[i - 1] for i in ids], taxonomy.palette_array()[ids])
-
-
 def render_views(scan: Scan, taxonomy: Taxonomy, cameras: dict[str, Camera],
                  color_by: str = "label", point_size: float = 2.0) -> Figure:
     """One panel per named camera, with the class legend (or the colour bar)."""
@@ -142,9 +140,7 @@ def failure_figure(model: RealNet, scan: Scan, split: Split) -> Figure:
                             **RENDER_SIZE),
               render_points(scan.xyz, score_colors(conf, "viridis", 0.0, 1.0), cam,
                             point_size=3.0, **RENDER_SIZE)]
-    shown = [int(i) for i in np.unique(np.r_[gt, r["pred"]]) if i != IGNORE]
-    legend = legend_for([split.model_classes[i] for i in shown],
-                        np.stack([prediction_colors(np.array([i]), split)[0] for i in shown]))
+    legend = prediction_legend([gt, r["pred"]], split)
     bar = {"cmap": "viridis", "vmin": 0.0, "vmax": 1.0,
            "label": "confidence = max softmax probability (right panel)"}
     return panels(images, ["ground truth (novel other-vehicle = pink)",
@@ -239,9 +235,7 @@ def synthesis_figure(scan: Scan, split: Split, seed: int = 0, p_syn: float = 1.0
                             **RENDER_SIZE),
               render_points(res.points[:, :3], prediction_colors(res.labels, split), cam,
                             point_size=3.0, **RENDER_SIZE)]
-    shown = [int(i) for i in np.unique(np.r_[labels, res.labels]) if i != IGNORE]
-    legend = legend_for([split.model_classes[i] for i in shown],
-                        np.stack([prediction_colors(np.array([i]), split)[0] for i in shown]))
+    legend = prediction_legend([labels, res.labels], split)
     fig = panels(images, ["before: training labels (novel class void = light grey)",
                           f"after: {res.scales.size} car(s) rescaled -> unknown (pink)"],
                  legend=legend)
@@ -394,9 +388,7 @@ def discovery_figure(scan: Scan, objects: list, open_pred: np.ndarray, split: Sp
                        elevation=55.0)
     images = [render_points(xyz, np.concatenate([prediction_colors(lab, split), black]), cam,
                             point_size=3.0, **RENDER_SIZE) for lab in (gt, open_pred)]
-    shown = [int(i) for i in np.unique(np.r_[gt, open_pred]) if i != IGNORE]
-    legend = legend_for([split.model_classes[i] for i in shown],
-                        np.stack([prediction_colors(np.array([i]), split)[0] for i in shown]))
+    legend = prediction_legend([gt, open_pred], split)
     fig = panels([*images, np.full_like(images[0], 255)],
                  ["ground truth (novel = pink) + discovered boxes",
                   "open-set M_o (unknown = pink) + discovered boxes",
@@ -499,9 +491,7 @@ def loop_strip(scan: Scan, split: Split, m_c: RealNet, m_o: RealNet, steps: list
                        elevation=40.0)
     images = [render_points(scan.xyz, prediction_colors(lab, split), cam, point_size=3.0,
                             **RENDER_SIZE) for lab in labels]
-    shown = [int(i) for i in np.unique(np.concatenate(labels)) if i != IGNORE]
-    legend = legend_for([split.model_classes[i] for i in shown],
-                        np.stack([prediction_colors(np.array([i]), split)[0] for i in shown]))
+    legend = prediction_legend(labels, split)
     return panels(images, titles, legend=legend, ncols=len(images), panel_width=5.0)
 
 

@@ -12,18 +12,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from real_mini.data.realism import load_real_scans
-from real_mini.data.taxonomy import NUSCENES, SEMANTIC_KITTI, Taxonomy
+from real_mini.data.taxonomy import NUSCENES, SEMANTIC_KITTI
 from real_mini.data.world import generate_scan, world_config
-from real_mini.rendering import Camera, legend_for, panels, render_scan, save_png, scan_colors
-
-
-def _legend(taxonomy: Taxonomy, scans) -> list:
-    ids = np.unique(np.concatenate([taxonomy.lut()[s.semantic] for s in scans]))
-    ids = [int(i) for i in ids if i > 0]
-    return legend_for([taxonomy.class_names[i - 1] for i in ids], taxonomy.palette_array()[ids])
+from real_mini.rendering import Camera, panels, render_scan, save_png, scan_colors
+from real_mini.rendering.views import class_legend
 
 
 def foundation_figures(out: str | Path = "renders", seed: int = 0) -> list[Path]:
@@ -39,7 +32,7 @@ def foundation_figures(out: str | Path = "renders", seed: int = 0) -> list[Path]
         scans.append(r)
         titles.append(f"real SemanticKITTI {r.name} ({len(r):,} points)")
     images = [render_scan(s, SEMANTIC_KITTI, "label", chase) for s in scans]
-    fig = panels(images, titles, legend=_legend(SEMANTIC_KITTI, scans))
+    fig = panels(images, titles, legend=class_legend(SEMANTIC_KITTI, scans))
     # without the real scans the comparison cannot be drawn: never replace the committed one
     written.append(save_png(fig, out / ("world_vs_real.png" if real else "world_synthetic.png")))
 
@@ -47,13 +40,13 @@ def foundation_figures(out: str | Path = "renders", seed: int = 0) -> list[Path]
            render_scan(nus, NUSCENES, "label", Camera.birdseye(nus.xyz), point_size=3)]
     fig = panels(bev, ["KITTI-like world, HDL-64E-like sensor",
                        "nuScenes-like world, HDL-32E-like sensor"],
-                 legend=_legend(SEMANTIC_KITTI, [kitti]) + _legend(NUSCENES, [nus]))
+                 legend=class_legend(SEMANTIC_KITTI, [kitti]) + class_legend(NUSCENES, [nus]))
     written.append(save_png(fig, out / "worlds_birdseye.png"))
 
     cams = [("chase view", chase), ("bird's-eye view", Camera.birdseye(kitti.xyz)),
             ("orbit: azimuth 135°, elevation 30°", Camera.orbit(135, 30, 35))]
     imgs = [render_scan(kitti, SEMANTIC_KITTI, "label", cam) for _, cam in cams]
-    fig = panels(imgs, [c[0] for c in cams], legend=_legend(SEMANTIC_KITTI, [kitti]))
+    fig = panels(imgs, [c[0] for c in cams], legend=class_legend(SEMANTIC_KITTI, [kitti]))
     written.append(save_png(fig, out / "cameras.png"))
     img = render_scan(kitti, SEMANTIC_KITTI, "remission", chase)
     fig = panels([img], ["remission channel (material x incidence angle)"],

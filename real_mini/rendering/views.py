@@ -7,7 +7,8 @@ import math
 
 import numpy as np
 
-from real_mini.data.taxonomy import IGNORE, UNKNOWN, UNKNOWN_RGB, Split
+from real_mini.data.scan import Scan
+from real_mini.data.taxonomy import IGNORE, UNKNOWN, UNKNOWN_RGB, Split, Taxonomy
 from real_mini.rendering.camera import Camera
 from real_mini.rendering.colors import IGNORE_RGB, highlight, label_colors
 from real_mini.rendering.figures import legend_for, panels
@@ -63,8 +64,19 @@ def prediction_panels(
     cam = camera if camera is not None else focus_camera(xyz, label_sets[0] == UNKNOWN)
     images = [render_points(xyz, prediction_colors(lab, split), cam, width, height, point_size)
               for lab in label_sets]
-    shown = np.unique(np.concatenate(label_sets))
-    shown = [int(i) for i in shown if i != IGNORE]
-    names = [split.model_classes[i] for i in shown]
+    return panels(images, titles, legend=prediction_legend(label_sets, split))
+
+
+def prediction_legend(label_sets: list[np.ndarray], split: Split) -> list:
+    """Legend entries (name, rgb) of the model ids present in ``label_sets``, as figures
+    colour them (:func:`prediction_colors`)."""
+    shown = [int(i) for i in np.unique(np.concatenate(label_sets)) if i != IGNORE]
     rows = np.stack([prediction_colors(np.array([i]), split)[0] for i in shown])
-    return panels(images, titles, legend=legend_for(names, rows))
+    return legend_for([split.model_classes[i] for i in shown], rows)
+
+
+def class_legend(taxonomy: Taxonomy, scans: list[Scan]) -> list:
+    """Legend entries (name, rgb) of the training classes present in ``scans``."""
+    ids = np.unique(np.concatenate([taxonomy.lut()[s.semantic] for s in scans]))
+    ids = [int(i) for i in ids if i > 0]
+    return legend_for([taxonomy.class_names[i - 1] for i in ids], taxonomy.palette_array()[ids])

@@ -152,9 +152,10 @@ LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "il_synthe
                    "lovasz": 0.0}
 #: fields that change where or how fast a run trains, not what it learns
 RUNTIME_FIELDS = {"resume", "threads", "device", "out"}
-#: of those new fields, the ones a stage never reads
+#: of those new fields, the ones a stage never reads (``lovasz`` is refused outside
+#: closed / upper, so it always equals its legacy 0 there)
 UNUSED_BY_STAGE = {"closed": {"freeze_bn", "il_synthesis"}, "upper": {"freeze_bn", "il_synthesis"},
-                   "open": {"il_synthesis", "lovasz"}, "incremental": {"lovasz"}}
+                   "open": {"il_synthesis"}}
 
 
 def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
@@ -238,7 +239,7 @@ def make_sample(
     if synthesize and cfg.synthesis != "none" and scan.instance is not None:
         ids = split.model_ids(split.k_syn)
         if cfg.stage == "incremental" and cfg.il_synthesis == "new":
-            ids = list(range(1 + split.num_old + known, 1 + split.num_old + cfg.step))
+            ids = split.model_ids(split.novel[known : cfg.step])
         res = synthesize_unknowns(
             points, labels, scan.instance, ids, rng,
             p_syn=cfg.p_syn, min_points=cfg.min_points, mode=cfg.synthesis,
@@ -266,8 +267,7 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
         return oseg_loss(model.logits_open(out_h), labels, syn, cfg.lambda_cal, cfg.lambda_syn,
                          weight)
     closed = model.logits_closed(out_h)
-    lovasz = cfg.lovasz if cfg.stage in ("closed", "upper") else 0.0
-    loss, parts = closed_loss(closed, labels, weight, lovasz)
+    loss, parts = closed_loss(closed, labels, weight, cfg.lovasz)  # 0 outside closed / upper
     if cfg.stage == "incremental" and cfg.method == "lwf":
         with torch.no_grad():
             old = teacher.logits_closed(teacher(points, batch, batch_size))

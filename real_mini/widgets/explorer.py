@@ -34,13 +34,10 @@ from real_mini.model.network import RealNet
 from real_mini.rendering.camera import Camera
 from real_mini.rendering.colors import score_colors
 from real_mini.rendering.renderer import render_points
-from real_mini.rendering.views import prediction_colors
+from real_mini.rendering.views import prediction_colors, prediction_legend
 
 COLORINGS = ("ground truth", "closed-set", "open-set", "unknown score")
 SCORE_CMAP = "viridis"
-def prediction_rgb(labels: np.ndarray, split: Split, dim: float = 0.5) -> np.ndarray:
-    """Kept for the notebooks: :func:`real_mini.rendering.views.prediction_colors`."""
-    return prediction_colors(labels, split, dim)
 
 
 @dataclass
@@ -98,7 +95,7 @@ def point_colors(p: Prediction, coloring: str, threshold: float, split: Split) -
     labels = coloring_labels(p, coloring, threshold)
     if labels is None:
         return score_colors(p.score, SCORE_CMAP, vmin=0.0, vmax=1.0)
-    return prediction_rgb(labels, split)
+    return prediction_colors(labels, split)
 
 
 def threshold_metrics(p: Prediction, threshold: float) -> dict[str, float]:
@@ -117,7 +114,7 @@ def legend_html(p: Prediction, coloring: str, threshold: float, split: Split) ->
     for i in np.unique(labels):
         if i == IGNORE:
             continue
-        r, g, b = (int(c) for c in prediction_rgb(np.array([i]), split, dim=0.0)[0])
+        r, g, b = (int(c) for c in prediction_colors(np.array([i]), split, dim=0.0)[0])
         name = html.escape(split.model_classes[int(i)])
         items.append(f"<span style='white-space:nowrap'><span style='display:inline-block;"
                      f"width:12px;height:12px;background:rgb({r},{g},{b})'></span> {name}</span>")
@@ -247,7 +244,7 @@ class Explorer:
 
     def snapshot(self):
         """The current view as a matplotlib figure with title and class legend (static)."""
-        from real_mini.rendering.figures import legend_for, panels
+        from real_mini.rendering.figures import panels
 
         p, th = self.prediction, self.threshold.value
         title = f"{self.stage.value}, {self.coloring.value}, λ_th = {th:.3f}"
@@ -256,9 +253,7 @@ class Explorer:
             bar = {"cmap": SCORE_CMAP, "vmin": 0.0, "vmax": 1.0,
                    "label": f"unknown score ({p.method})"}
             return panels([self.render()], [title], colorbar=bar)
-        shown = [int(i) for i in np.unique(labels) if i != IGNORE]
-        rows = np.stack([prediction_rgb(np.array([i]), self.split)[0] for i in shown])
-        legend = legend_for([self.split.model_classes[i] for i in shown], rows)
+        legend = prediction_legend([labels], self.split)
         return panels([self.render()], [title], legend=legend, panel_width=8.0)
 
     def _ipython_display_(self) -> None:
