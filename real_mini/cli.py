@@ -202,13 +202,19 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--unknown-filter", dest="pseudo_unknown_filter",
                    action=argparse.BooleanOptionalAction, default=None,
                    help="incremental: no pseudo label where the teacher flags unknown (Eq. 10;"
-                        " default on)")
+                        " default off)")
     t.add_argument("--il-synthesis", dest="il_synthesis", choices=("k_syn", "new"),
                    help="incremental: rescale K_syn objects (Eq. 11, default) or only the new "
                         "class's (reference code)")
     t.add_argument("--freeze-bn", dest="freeze_bn", action=argparse.BooleanOptionalAction,
                    default=None, help="open/incremental: keep the init model's BatchNorm "
                                       "statistics (default on)")
+    t.add_argument("--precise-bn", dest="precise_bn", action=argparse.BooleanOptionalAction,
+                   default=None, help="closed/upper: recompute the BatchNorm statistics over "
+                                      "the train split at the end (default on)")
+    t.add_argument("--soft-pseudo", dest="pseudo_soft", action=argparse.BooleanOptionalAction,
+                   default=None, help="incremental: pseudo-labelled points learn the teacher's "
+                                      "closed-set distribution, not its argmax")
     t.add_argument("--lwf-temperature", dest="lwf_temperature", type=float)
     t.add_argument("--lwf-weight", dest="lwf_weight", type=float)
     t.set_defaults(func=_train)

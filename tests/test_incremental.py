@@ -9,7 +9,7 @@ from real_mini.data.taxonomy import IGNORE, NUSCENES_SPLIT, UNKNOWN
 from real_mini.errors import ConfigError
 from real_mini.evaluation.evaluate import il_metrics
 from real_mini.model.network import load_checkpoint
-from real_mini.training.incremental import lwf_loss, merge_pseudo_labels
+from real_mini.training.incremental import lwf_loss, merge_pseudo_labels, soft_targets
 from real_mini.training.trainer import TrainConfig, train
 
 SMALL = {"widths": [8, 16], "feat_dim": 16}
@@ -31,6 +31,16 @@ def test_lwf_loss_is_zero_for_identical_outputs_and_positive_otherwise():
     a = torch.randn(50, 6)
     assert lwf_loss(a, a.clone()).abs() < 1e-6
     assert lwf_loss(a, torch.randn(50, 6)) > 0
+
+
+def test_soft_targets_hold_the_teacher_distribution_on_pseudo_labelled_points_only():
+    teacher = torch.tensor([[2.0, 0.0, 1.0]] * 4)  # closed logits of ids 1..3 (C + k = 3)
+    labels = torch.tensor([1, 3, 4, IGNORE])  # pseudo, pseudo (an earlier novel), new GT, void
+    soft = soft_targets(teacher, labels, num_columns=5)
+    expected = torch.softmax(teacher[0], 0)
+    assert torch.allclose(soft[0, 1:4], expected) and torch.allclose(soft[1, 1:4], expected)
+    assert soft[:2, 0].eq(0).all() and soft[:2, 4].eq(0).all()  # no unknown, no new class
+    assert soft[2:].eq(0).all()  # the new class's GT and void keep their hard labels
 
 
 def _small(world, out, stage, **kw):
@@ -144,12 +154,60 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
 
     monkeypatch.setattr(trainer, "train", fake_train)
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
-              str(tmp_path / "o"), "--init", "m.pt", "--no-unknown-filter", "--no-freeze-bn"])
+              str(tmp_path / "o"), "--init", "m.pt", "--unknown-filter", "--no-freeze-bn"])
     cfg = seen["cfg"]
-    assert cfg.pseudo_unknown_filter is False and cfg.freeze_bn is False
+    assert cfg.pseudo_unknown_filter is True and cfg.freeze_bn is False
+    assert cfg.pseudo_soft is False and cfg.p_syn == 0.2
+    cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
+              str(tmp_path / "o"), "--init", "m.pt", "--soft-pseudo"])
+    assert seen["cfg"].pseudo_soft is True
+    cli.main(["train", "--stage", "closed", "--data", str(tmp_path), "--out",
+              str(tmp_path / "o"), "--no-precise-bn"])
+    assert seen["cfg"].precise_bn is False
     cli.main(["train", "--stage", "open", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt"])
-    assert seen["cfg"].pseudo_unknown_filter is True and seen["cfg"].freeze_bn is True
+    assert seen["cfg"].pseudo_unknown_filter is False and seen["cfg"].freeze_bn is True
+    assert seen["cfg"].p_syn == 0.5
+
+
+def test_soft_pseudo_labels_train_and_change_what_is_learned(nus, tmp_path):
+    root, out, m_o = nus
+    hard = _small(root, tmp_path / "hard", "incremental", init=str(m_o), step=1)
+    soft = _small(root, tmp_path / "soft", "incremental", init=str(m_o), step=1,
+                  pseudo_soft=True)
+    a, _ = load_checkpoint(hard)
+    b, p = load_checkpoint(soft)
+    assert p["train_config"]["pseudo_soft"] is True
+    w = "head.normal.weight"
+    assert torch.isfinite(b.state_dict()[w]).all()
+    assert not torch.equal(a.state_dict()[w], b.state_dict()[w])
+
+
+def test_precise_bn_recomputes_the_statistics_as_a_plain_average(nus, tmp_path):
+    from real_mini.training.trainer import recompute_batchnorm_statistics
+
+    root, out, _ = nus
+    model, _ = load_checkpoint(out / "closed" / "model.pt")
+    model.eval()
+    data = open_dataset(root, "train")
+    bn = next(m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d))
+    seen = []
+    hook = bn.register_forward_hook(lambda m, inp, o: seen.append(inp[0].mean((0, 2, 3))))
+    recompute_batchnorm_statistics(model, data, len(data))
+    hook.remove()
+    # one batch per scan, each weighing the same (momentum None = cumulative average)
+    assert len(seen) == len(data)
+    assert torch.allclose(bn.running_mean, torch.stack(seen).mean(0), atol=1e-5)
+    assert bn.momentum == 0.1 and not model.training
+    # in training it runs after the last epoch of closed / upper; the weights stay the same
+    raw = _small(root, tmp_path / "raw", "closed", precise_bn=False)
+    fine = _small(root, tmp_path / "fine", "closed")
+    r, _ = load_checkpoint(raw)
+    f, _ = load_checkpoint(fine)
+    w = "head.normal.weight"
+    assert torch.equal(r.state_dict()[w], f.state_dict()[w])
+    assert not torch.equal(_bn_stats(r)["backbone.stem.0.1.running_mean"],
+                           _bn_stats(f)["backbone.stem.0.1.running_mean"])
 
 
 @pytest.mark.parametrize("il_synthesis", ["k_syn", "new"])

@@ -41,11 +41,11 @@ from real_mini.training.trainer import TrainConfig
 METHOD_NAMES = {"closed": "Closed-set", "upper": "Upper bound", "finetune": "Finetune",
                 "feature": "Feature extraction", "lwf": "LwF", "real": "REAL",
                 "real_th": "REAL, pseudo labels >= 0.9 confidence",
-                "real_nofilter": "REAL, no unknown filter on pseudo labels",
+                "real_filter": "REAL, unknown filter on pseudo labels (Eq. 10)",
                 "real_bn": "REAL, BatchNorm statistics updated in IL"}
 #: REAL's ablations in Tab. 3 / 4: run name -> the TrainConfig fields they change
 REAL_ABLATIONS = {"real_th": {"pseudo_threshold": 0.9},
-                  "real_nofilter": {"pseudo_unknown_filter": False},
+                  "real_filter": {"pseudo_unknown_filter": True},
                   "real_bn": {"freeze_bn": False}}
 
 

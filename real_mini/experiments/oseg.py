@@ -49,6 +49,7 @@ class Protocol:
     sweeps: dict[str, list[float]] = field(default_factory=dict)  # Fig. 5: KITTI world only
     ablations: bool = True
     il_epochs: int = 4
+    lovasz: float = 0.0  # closed / upper: weight of the Lovász-softmax term
     batch_size: int = 1
     seed: int = 0
 
@@ -64,8 +65,10 @@ PROTOCOLS = {
     # train scans no better than val), and M_c's errors become the pseudo labels of IL.
     # IL 8 epochs: on a 40-scan val split the sequential run ends at mIoU_novel 12.7 vs 11.6
     # (4 epochs) and 5.0 at lr 2e-4 (measured; test never looked at)
+    # Lovász (Cylinder3D's second loss term): M_c on a 40-scan nuScenes val split, mIoU_old
+    # 38.1 vs 36.1, at 1.5x the time per epoch; the quick protocol keeps its 10 minutes
     "full": Protocol({"train": 60, "val": 10, "test": 16}, 32, 4, 32, sweeps=SWEEPS,
-                     il_epochs=8),
+                     il_epochs=8, lovasz=1.0),
 }
 
 
@@ -126,10 +129,12 @@ def run_oseg(
                            device=device, **kw)
 
     t0 = time.time()
-    closed = train_or_reuse(cfg("closed", "closed", proto.closed_epochs), force)
+    closed = train_or_reuse(cfg("closed", "closed", proto.closed_epochs, lovasz=proto.lovasz),
+                            force)
     timings["train closed"] = time.time() - t0
     t0 = time.time()
-    upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs), force)
+    upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs, lovasz=proto.lovasz),
+                           force)
     timings["train upper"] = time.time() - t0
     r_default = num_redundant_for(split)
     sweeps = proto.sweeps if world == "kitti" else {}

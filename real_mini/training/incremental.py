@@ -90,6 +90,31 @@ def pseudo_labels(
                                void_mask(scan, split), threshold)
 
 
+def soft_targets(teacher_closed: torch.Tensor, labels: torch.Tensor, num_columns: int
+                 ) -> torch.Tensor:
+    """Soft pseudo labels: the teacher's closed-set softmax on its pseudo-labelled points.
+
+    ``teacher_closed`` (N, C + k) are the previous model's closed-set logits
+    (model ids 1..C+k), ``labels`` the merged labels of Eq. 12. Rows of points
+    labelled with one of the teacher's classes hold its distribution in
+    columns 1..C+k of the student's ``num_columns`` (unknown first, the new
+    classes last, both 0); every other row is 0 (its hard label applies).
+
+    Why: a hard pseudo label is the argmax of a teacher trained with class
+    weights, so it already leans toward the rare classes; weighting it again
+    leans further at every step (measured on the nuScenes world: car points
+    predicted motorcycle or pedestrian 3.8 % of the time by M_o, 14.7 % after
+    step 1), and dropping the weights instead starves the rare classes. The
+    teacher's distribution, unweighted, keeps its decisions where they were.
+    """
+    k = teacher_closed.shape[1]
+    out = torch.zeros(len(labels), num_columns, dtype=teacher_closed.dtype,
+                      device=teacher_closed.device)
+    pseudo = (labels >= 1) & (labels <= k)
+    out[pseudo, 1 : 1 + k] = F.softmax(teacher_closed[pseudo], 1)
+    return out
+
+
 def lwf_loss(
     student_old: torch.Tensor, teacher_old: torch.Tensor, temperature: float = 2.0
 ) -> torch.Tensor:
