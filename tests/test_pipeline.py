@@ -49,6 +49,23 @@ def test_evaluate_writes_json_and_table(runs, tiny_world, capsys):
     assert "--force" in capsys.readouterr().err
 
 
+def test_mc_dropout_scores_are_reproducible_and_leave_the_global_rng_alone(runs, tiny_world):
+    import torch
+
+    from real_mini.evaluation.evaluate import predict_scan
+    from real_mini.model.network import load_checkpoint
+
+    model, _ = load_checkpoint(runs / "closed" / "model.pt")
+    scan = open_dataset(tiny_world, "test")[0]
+    torch.manual_seed(123)
+    state = torch.get_rng_state()
+    a = predict_scan(model, scan, "mcdropout", KITTI_SPLIT.num_old)["score"]
+    assert torch.equal(torch.get_rng_state(), state)
+    b = predict_scan(model, scan, "mcdropout", KITTI_SPLIT.num_old)["score"]
+    np.testing.assert_array_equal(a, b)
+    assert a.std() > 0  # dropout really sampled different masks across the points
+
+
 def _closed(world, out, epochs, resume=False):
     return train(TrainConfig(stage="closed", data=str(world), out=str(out), epochs=epochs,
                              max_scans=2, model=SMALL, resume=resume))

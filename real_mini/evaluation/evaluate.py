@@ -42,6 +42,7 @@ from real_mini.model.network import RealNet
 
 METHODS = ("closed", "msp", "maxlogit", "mcdropout", "real", "upper")
 MC_SAMPLES = 5
+MC_SEED = 0  # the dropout masks of MC-Dropout: the same every run, so Tab. 1 is reproducible
 
 
 @torch.no_grad()
@@ -63,8 +64,10 @@ def predict_scan(
         for m in model.modules():
             if isinstance(m, (torch.nn.Dropout, torch.nn.Dropout2d)):
                 m.train()
-        probs = torch.stack([F.softmax(model.logits_closed(model(points, batch, 1)), 1)
-                             for _ in range(MC_SAMPLES)])
+        with torch.random.fork_rng(devices=[]):  # leaves the caller's random stream alone
+            torch.manual_seed(MC_SEED)
+            probs = torch.stack([F.softmax(model.logits_closed(model(points, batch, 1)), 1)
+                                 for _ in range(MC_SAMPLES)])
         model.eval()
         score = probs.var(0, unbiased=False).mean(1)
     elif method == "real":

@@ -77,6 +77,8 @@ def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, dict]]]) -> Figure:
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("%")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    # one legend under the panels: inside a panel it covered a curve
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     return fig
