@@ -313,6 +313,38 @@ def pseudo_label_sweep(teacher: RealNet, data: LidarDataset, split: Split,
             for th in thresholds}
 
 
+def unknown_filter_report(teacher: RealNet, data: LidarDataset, split: Split,
+                          unknown_threshold: float, step: int = 1) -> dict:
+    """What the unknown filter (Eq. 10 at M_o's λ_th) would take out of the pseudo labels.
+
+    ``removed``: share of the pseudo-labelled points that lose their label;
+    ``later_novel``: share of those that belong to a novel class still unknown
+    after the step (the points the filter is meant to catch; the rest were
+    known-class points); ``per_class``: per ground-truth class, the share of
+    its points that lose the label (classes with a pseudo label only).
+    """
+    from real_mini.training.incremental import pseudo_labels
+
+    names = split.model_classes
+    lost = np.zeros(len(names), np.int64)
+    had = np.zeros(len(names), np.int64)
+    for i in range(len(data)):
+        scan = data[i]
+        truth = model_labels(scan, split, "eval", step=step)  # later novel classes: UNKNOWN
+        plain = pseudo_labels(teacher, scan, split, step, 0)
+        filtered = pseudo_labels(teacher, scan, split, step, 0, unknown_threshold=unknown_threshold)
+        given = model_labels(scan, split, "incremental", step=step) != IGNORE
+        pseudo = (plain != IGNORE) & ~given & (truth != IGNORE)
+        gone = pseudo & (filtered == IGNORE)
+        np.add.at(had, truth[pseudo], 1)
+        np.add.at(lost, truth[gone], 1)
+    total = max(int(had.sum()), 1)
+    return {"removed": round(float(lost.sum() / total), 4),
+            "later_novel": round(float(lost[UNKNOWN] / max(lost.sum(), 1)), 4),
+            "per_class": {names[c]: round(float(lost[c] / had[c]), 3)
+                          for c in np.argsort(-lost) if had[c] and c != UNKNOWN}}
+
+
 @torch.no_grad()
 def synthetic_unknown_auroc(models: dict[str, RealNet], data: LidarDataset, split: Split,
                             step: int, seed: int = 0) -> dict[str, float]:

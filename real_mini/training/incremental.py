@@ -3,22 +3,26 @@
 In an incremental step only the newly introduced classes are labelled. REAL
 keeps the old classes alive with **pseudo labels** (Eq. 12-13): the previous
 model's prediction on every point the step's annotation leaves unlabelled
-(except the data set's own void points and the points the previous model flags
-unknown), merged with the ground truth of the new classes (which always wins).
+(except the data set's own void points), merged with the ground truth of the
+new classes (which always wins).
 The merged labels then drive the same losses as OSeg (Eq. 11: L_cal + λ_syn
 L_syn), so M_i stays open-set.
 
 Decisions (DESIGN.md Sec. 3):
 
-* pseudo labels are the previous model's open-set prediction, Eq. 10: its
-  closed-set class (Eq. 9 / 14), unless its unknown score reaches its own λ_th
-  (picked on the val split), then no label (the point may belong to a class
-  introduced later). We first took the argmax of the open-set logits (Eq. 2),
-  as the reference code does: measured on the nuScenes world, that left 83 %
-  of the car points unlabelled (L_syn teaches the RCs to fire on car-like
-  shapes), and after two steps car, bus and truck had IoU 0. An optional
-  confidence threshold (max closed-set softmax) drops unsure pseudo labels;
-  the reference code has none, and the experiments measure both;
+* pseudo labels are the previous model's closed-set prediction (Eq. 13 with
+  Eq. 14) on every point. Two filters are options, both measured and off by
+  default: the **unknown filter** (no label where the teacher's unknown score
+  reaches its own λ_th, Eq. 10: the point may belong to a later novel class)
+  and a **confidence threshold** (max closed-set softmax). On the nuScenes
+  world the unknown filter dropped 48 % of the car, bus and truck labels at a
+  precision of 10 % (the RCs, trained on rescaled cars, fire on real ones too):
+  IL step 1 reached mIoU_old 43.6 / barrier 20 with it, 45.2 / 37 without
+  (40-scan val split). The reference code's open-set argmax (Eq. 2) is
+  worse still: it left 83 % of the car points without a label;
+* pseudo-labelled points may also learn the teacher's whole closed-set
+  distribution instead of its argmax (:func:`soft_targets`, ``pseudo_soft``);
+  measured worse (the rare old classes fade), kept as an option;
 * points that are void in the data set's own annotation stay void;
 * the baselines the reference code lacks: **Finetune** (only the new labels,
   whole network: it forgets), **Feature extraction** (frozen f and old
