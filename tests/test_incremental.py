@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -181,6 +182,21 @@ def test_soft_pseudo_labels_train_and_change_what_is_learned(nus, tmp_path):
     w = "head.normal.weight"
     assert torch.isfinite(b.state_dict()[w]).all()
     assert not torch.equal(a.state_dict()[w], b.state_dict()[w])
+
+
+def test_il_baselines_ignore_the_pseudo_label_fields_and_refuse_soft_labels():
+    from real_mini.training.trainer import config_differences
+
+    cfg = TrainConfig(stage="incremental", data="d", out="o", init="m.pt", method="lwf")
+    saved = {**json.loads(json.dumps(dataclasses.asdict(cfg))), "p_syn": 0.5,
+             "pseudo_unknown_filter": True}
+    assert config_differences(saved, cfg) == []  # a saved LwF run stays reusable
+    real = TrainConfig(stage="incremental", data="d", out="o", init="m.pt")
+    saved_real = {**json.loads(json.dumps(dataclasses.asdict(real))), "p_syn": 0.5}
+    assert config_differences(saved_real, real) == ["p_syn: 0.5 -> 0.2"]
+    with pytest.raises(ConfigError, match="soft-pseudo"):
+        TrainConfig(stage="incremental", data="d", out="o", init="m.pt", method="lwf",
+                    pseudo_soft=True)
 
 
 def test_precise_bn_recomputes_the_statistics_as_a_plain_average(nus, tmp_path):

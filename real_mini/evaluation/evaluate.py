@@ -64,7 +64,9 @@ def predict_scan(
         for m in model.modules():
             if isinstance(m, (torch.nn.Dropout, torch.nn.Dropout2d)):
                 m.train()
-        with torch.random.fork_rng(devices=[]):  # leaves the caller's random stream alone
+        # a forked stream (CPU, and the model's GPU when there is one): the caller's
+        # random state is left alone
+        with torch.random.fork_rng(devices=[points.device] if points.is_cuda else []):
             torch.manual_seed(MC_SEED)
             probs = torch.stack([F.softmax(model.logits_closed(model(points, batch, 1)), 1)
                                  for _ in range(MC_SAMPLES)])

@@ -260,16 +260,17 @@ def pseudo_label_figure(teacher: RealNet, scan: Scan, split: Split, step: int = 
     """Eq. 12-13 on one scan: GT of the new class only | pseudo labels of M_o | merged.
 
     ``unknown_threshold`` is M_o's λ_th: points it flags unknown get no pseudo
-    label, as in training. Returns the figure and, per panel, the share of the
-    scan's points that carry a label.
+    label (the unknown filter of training, off by default). Returns the figure
+    and, per panel, the share of the scan's points that carry a label.
     """
     from real_mini.training.incremental import pseudo_labels
 
-    given = model_labels(scan, split, "incremental", step=step)
+    known = teacher.config.num_promoted
+    given = model_labels(scan, split, "incremental", step=step, known=known)
     nothing = np.full(len(scan), IGNORE, dtype=np.int64)
-    pseudo = pseudo_labels(teacher, scan, split, step, 0, threshold, given=nothing,
+    pseudo = pseudo_labels(teacher, scan, split, step, known, threshold, given=nothing,
                            unknown_threshold=unknown_threshold)
-    merged = pseudo_labels(teacher, scan, split, step, 0, threshold,
+    merged = pseudo_labels(teacher, scan, split, step, known, threshold,
                            unknown_threshold=unknown_threshold)
     cam = focus_camera(scan.xyz, given != IGNORE, distance=30.0)
     fig = prediction_panels(scan.xyz, [given, pseudo, merged],
@@ -301,13 +302,15 @@ def pseudo_label_sweep(teacher: RealNet, data: LidarDataset, split: Split,
 
     Coverage: share of labelled points that get a training label; accuracy: how
     often that label is right (the new class's GT is always right). No training.
-    ``unknown_threshold``: M_o's λ_th, as in training (None: no unknown filter).
+    ``unknown_threshold``: M_o's λ_th for the unknown filter (None, the training
+    default: no filter).
     """
     from real_mini.training.incremental import pseudo_labels
     from real_mini.training.trainer import pseudo_label_quality
 
     scans = [data[i] for i in range(len(data))]
-    return {th: pseudo_label_quality(scans, [pseudo_labels(teacher, s, split, step, 0, th,
+    known = teacher.config.num_promoted
+    return {th: pseudo_label_quality(scans, [pseudo_labels(teacher, s, split, step, known, th,
                                                            unknown_threshold=unknown_threshold)
                                              for s in scans], split, step)
             for th in thresholds}
@@ -326,14 +329,16 @@ def unknown_filter_report(teacher: RealNet, data: LidarDataset, split: Split,
     from real_mini.training.incremental import pseudo_labels
 
     names = split.model_classes
+    known = teacher.config.num_promoted
     lost = np.zeros(len(names), np.int64)
     had = np.zeros(len(names), np.int64)
     for i in range(len(data)):
         scan = data[i]
         truth = model_labels(scan, split, "eval", step=step)  # later novel classes: UNKNOWN
-        plain = pseudo_labels(teacher, scan, split, step, 0)
-        filtered = pseudo_labels(teacher, scan, split, step, 0, unknown_threshold=unknown_threshold)
-        given = model_labels(scan, split, "incremental", step=step) != IGNORE
+        plain = pseudo_labels(teacher, scan, split, step, known)
+        filtered = pseudo_labels(teacher, scan, split, step, known,
+                                 unknown_threshold=unknown_threshold)
+        given = model_labels(scan, split, "incremental", step=step, known=known) != IGNORE
         pseudo = (plain != IGNORE) & ~given & (truth != IGNORE)
         gone = pseudo & (filtered == IGNORE)
         np.add.at(had, truth[pseudo], 1)

@@ -6,9 +6,9 @@
 * Tab. 5 / Fig. 7: the nuScenes world learns its four novel classes one at a
   time (REAL_1 .. REAL_4), each step from the previous model, with per-class IoU;
 * REAL's ablations (:data:`REAL_ABLATIONS`): a pseudo-label confidence
-  threshold (the reference code uses none), no unknown filter on the pseudo
-  labels, BatchNorm statistics updated during IL (the last two in the full
-  protocol only);
+  threshold (the reference code uses none), the unknown filter on the pseudo
+  labels (off by default), BatchNorm statistics updated during IL (the last
+  two in the full protocol only);
 * the rendered strip GT | closed-set | open-set | after each IL step.
 
 Models come from :mod:`real_mini.experiments.oseg` (M_c, M_o, the upper

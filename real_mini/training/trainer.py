@@ -126,6 +126,9 @@ class TrainConfig:
             raise ConfigError("epochs and batch_size must be >= 1")
         if self.lovasz < 0:
             raise ConfigError(f"lovasz must be >= 0, got {self.lovasz}")
+        if self.pseudo_soft and not (self.stage == "incremental" and self.method == "real"):
+            raise ConfigError("pseudo_soft (--soft-pseudo) applies to --stage incremental "
+                              "--method real only (the baselines have no pseudo labels)")
         if self.lovasz > 0 and self.stage not in ("closed", "upper"):
             raise ConfigError("lovasz applies to --stage closed / upper only (the open and "
                               "incremental losses are Eq. 8 / Eq. 11)")
@@ -169,6 +172,8 @@ UNUSED_BY_STAGE = {"closed": {"freeze_bn", "il_synthesis", "pseudo_soft"},
                    "upper": {"freeze_bn", "il_synthesis", "pseudo_soft"},
                    "open": {"il_synthesis", "pseudo_soft", "precise_bn"},
                    "incremental": {"precise_bn"}}
+#: what the IL baselines never read: they have no pseudo labels and no synthesis
+UNUSED_BY_IL_BASELINES = {"pseudo_unknown_filter", "pseudo_soft", "il_synthesis", "p_syn"}
 
 
 def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
@@ -176,6 +181,8 @@ def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
     now = json.loads(json.dumps(asdict(cfg)))
     old = {**LEGACY_DEFAULTS, **saved}
     ignore = RUNTIME_FIELDS | UNUSED_BY_STAGE.get(cfg.stage, set())
+    if cfg.stage == "incremental" and cfg.method != "real":
+        ignore = ignore | UNUSED_BY_IL_BASELINES
     keys = sorted((set(old) | set(now)) - ignore)
     return [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys if old.get(k) != now.get(k)]
 
@@ -381,7 +388,8 @@ def recompute_batchnorm_statistics(model: RealNet, data: LidarDataset, n_scans: 
     At one scan per batch the momentum average is dominated by the last few
     scans of the last epoch. Measured on the nuScenes world (M_c, Lovász, 32
     epochs, 40-scan val split): mIoU_old 38.1 with the running statistics,
-    39.5 with the recomputed ones. The weights do not change.
+    39.5 with the recomputed ones. The weights do not change. The pass runs in
+    training mode, dropout included, as the statistics were collected in training.
     """
     layers = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
     if not layers:
@@ -522,15 +530,14 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         # last.pt first: a kill between the two writes still leaves the newest epoch resumable
         save_checkpoint(last, model, split, cfg.stage, state)
         save_checkpoint(out / f"epoch_{epoch + 1:02d}.pt", model, split, cfg.stage, state)
-    if world_size > 1:
+    if rank == 0:
+        if cfg.precise_bn and cfg.stage in ("closed", "upper"):
+            recompute_batchnorm_statistics(model, data, n_scans, cfg.device)
+        save_checkpoint(final, model, split, cfg.stage, {**meta, "epoch": cfg.epochs})
+        write_json_atomic(out / "train_config.json", asdict(cfg))
+    if world_size > 1:  # no rank returns before model.pt exists
         torch.distributed.barrier()
         torch.distributed.destroy_process_group()
-        if rank > 0:
-            return final
-    if cfg.precise_bn and cfg.stage in ("closed", "upper"):
-        recompute_batchnorm_statistics(model, data, n_scans, cfg.device)
-    save_checkpoint(final, model, split, cfg.stage, {**meta, "epoch": cfg.epochs})
-    write_json_atomic(out / "train_config.json", asdict(cfg))
     return final
 
 
