@@ -165,3 +165,15 @@ def test_lovasz_is_refused_where_the_stage_loss_has_no_place_for_it():
         TrainConfig(stage="open", data="d", out="o", init="m", lovasz=1.0)
     with pytest.raises(ConfigError, match=">= 0"):
         TrainConfig(stage="closed", data="d", out="o", lovasz=-1.0)
+
+
+def test_table1_marks_metrics_that_are_undefined_without_novel_points():
+    from real_mini.evaluation.evaluate import table1_markdown
+
+    nan = float("nan")
+    row = {"aupr": nan, "aupr_ap": nan, "auroc": nan, "fpr95": nan, "miou_old": 7.25}
+    table = table1_markdown({"kitti": {"real": row}})
+    assert "| REAL | – | – | – | – | 7.2 |" in table and "nan" not in table
+    assert "undefined" in table
+    full = {"aupr": 10.0, "aupr_ap": 10.0, "auroc": 90.0, "fpr95": 20.0, "miou_old": 40.0}
+    assert "undefined" not in table1_markdown({"kitti": {"real": full}})

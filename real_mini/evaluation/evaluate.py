@@ -175,6 +175,11 @@ def table1_markdown(results: dict[str, dict[str, dict]]) -> str:
     names = {"closed": "Closed-set", "upper": "Upper bound", "msp": "MSP",
              "maxlogit": "MaxLogit", "mcdropout": "MC-Dropout", "real": "REAL"}
     lines = [head, sep]
+
+    def num(v: float) -> str:  # nan: no novel point in the split, the metric is undefined
+        return "–" if np.isnan(v) else f"{v:.1f}"
+
+    undefined = False
     for method in ("closed", "upper", "msp", "maxlogit", "mcdropout", "real"):
         if not any(method in results[w] for w in worlds):
             continue
@@ -184,9 +189,12 @@ def table1_markdown(results: dict[str, dict[str, dict]]) -> str:
             if r is None:
                 cells += ["–"] * 5
             else:
-                cells += [f"{r['aupr']:.1f}", f"{r['aupr_ap']:.1f}", f"{r['auroc']:.1f}",
-                          f"{r['fpr95']:.1f}", f"{r['miou_old']:.1f}"]
+                cells += [num(r[k]) for k in ("aupr", "aupr_ap", "auroc", "fpr95", "miou_old")]
+                undefined |= bool(np.isnan(r["auroc"]))
         lines.append(f"| {names[method]} | " + " | ".join(cells) + " |")
+    if undefined:
+        lines += ["", "–: the test split has no point of a novel class, so AUPR, AUROC and "
+                      "FPR95 are undefined there."]
     return "\n".join(lines) + "\n"
 
 
