@@ -206,6 +206,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--il-synthesis", dest="il_synthesis", choices=("k_syn", "new"),
                    help="incremental: rescale K_syn objects (Eq. 11, default) or only the new "
                         "class's (reference code)")
+    t.add_argument("--debias-pseudo", dest="pseudo_debias",
+                   action=argparse.BooleanOptionalAction, default=None,
+                   help="incremental: pseudo labels from the teacher's logits minus the log of "
+                        "its class weights (default off)")
+    t.add_argument("--syn-at-last-step", dest="syn_at_last_step",
+                   action=argparse.BooleanOptionalAction, default=None,
+                   help="incremental: keep L_syn at the step that leaves no novel class "
+                        "unknown (default off)")
     t.add_argument("--freeze-bn", dest="freeze_bn", action=argparse.BooleanOptionalAction,
                    default=None, help="open/incremental: keep the init model's BatchNorm "
                                       "statistics (default on)")

@@ -10,7 +10,13 @@ from real_mini.data.taxonomy import IGNORE, NUSCENES_SPLIT, UNKNOWN
 from real_mini.errors import ConfigError
 from real_mini.evaluation.evaluate import il_metrics
 from real_mini.model.network import load_checkpoint
-from real_mini.training.incremental import lwf_loss, merge_pseudo_labels, soft_targets
+from real_mini.training.incremental import (
+    debiased_logits,
+    lwf_loss,
+    merge_pseudo_labels,
+    pseudo_labels,
+    soft_targets,
+)
 from real_mini.training.trainer import TrainConfig, train
 
 SMALL = {"widths": [8, 16], "feat_dim": 16}
@@ -42,6 +48,51 @@ def test_soft_targets_hold_the_teacher_distribution_on_pseudo_labelled_points_on
     assert torch.allclose(soft[0, 1:4], expected) and torch.allclose(soft[1, 1:4], expected)
     assert soft[:2, 0].eq(0).all() and soft[:2, 4].eq(0).all()  # no unknown, no new class
     assert soft[2:].eq(0).all()  # the new class's GT and void keep their hard labels
+
+
+def test_debiased_logits_give_back_the_unweighted_argmax():
+    # a weighted-CE model's logits are log(p(y|x) w_y) + const per point
+    p = torch.tensor([[0.6, 0.3, 0.1], [0.2, 0.7, 0.1], [0.5, 0.1, 0.4]])
+    w = torch.tensor([1.0, 1.0, 3.0, 5.0])  # model ids 0 (unknown, unused) .. 3
+    logits = torch.log(p * w[1:]) + torch.tensor([[1.0], [-2.0], [0.5]])
+    assert logits.argmax(1).tolist() == [1, 1, 2]  # the weights flip rows 1 and 3
+    debiased = debiased_logits(logits, w)
+    assert debiased.argmax(1).tolist() == p.argmax(1).tolist()
+    assert torch.allclose(torch.softmax(debiased, 1), p, atol=1e-6)
+
+
+def test_checkpoints_store_their_class_weights_and_debiasing_uses_them(nus, tmp_path):
+    from real_mini.training.trainer import teacher_class_weights
+
+    root, out, m_o = nus
+    s1 = _small(root, tmp_path / "s1", "incremental", init=str(m_o), step=1, pseudo_debias=True)
+    _, payload = load_checkpoint(s1)
+    w = torch.tensor(payload["class_weights"])
+    assert len(w) == 1 + NUSCENES_SPLIT.num_old + 1 and (w >= 1).all() and (w > 1).any()
+    # an open-set checkpoint from before the weights were stored: recomputed from its labels
+    cfg = TrainConfig(stage="incremental", data=str(root), out="unused", world="nuscenes",
+                      init=str(m_o), step=1, max_scans=2)
+    data = open_dataset(root, "train")
+    stored = torch.tensor(load_checkpoint(m_o)[1]["class_weights"])
+    legacy = tmp_path / "legacy.pt"
+    raw = torch.load(m_o, weights_only=True)
+    del raw["class_weights"]
+    torch.save(raw, legacy)
+    recomputed = teacher_class_weights(dataclasses.replace(cfg, init=str(legacy)),
+                                       NUSCENES_SPLIT, data, 2)
+    assert torch.allclose(recomputed, stored)
+    # weights of 1 change nothing; the stored weights move some labels off the rare classes
+    teacher, _ = load_checkpoint(m_o)
+    scan = data[0]
+    plain = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0)
+    ones = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0,
+                         teacher_weights=torch.ones_like(stored))
+    np.testing.assert_array_equal(plain, ones)
+    fixed = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0, teacher_weights=stored)
+    moved = (fixed != plain) & (plain >= 1)
+    assert moved.any()
+    # a label only moves from a class of larger weight to one of smaller weight
+    assert (stored[plain[moved]] > stored[fixed[moved]]).all()
 
 
 def _small(world, out, stage, **kw):
@@ -159,9 +210,12 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
     cfg = seen["cfg"]
     assert cfg.pseudo_unknown_filter is True and cfg.freeze_bn is False
     assert cfg.pseudo_soft is False and cfg.p_syn == 0.2
+    assert cfg.pseudo_debias is False and cfg.syn_at_last_step is False
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
-              str(tmp_path / "o"), "--init", "m.pt", "--soft-pseudo"])
-    assert seen["cfg"].pseudo_soft is True
+              str(tmp_path / "o"), "--init", "m.pt", "--soft-pseudo", "--debias-pseudo",
+              "--syn-at-last-step"])
+    assert seen["cfg"].pseudo_soft is True and seen["cfg"].pseudo_debias is True
+    assert seen["cfg"].syn_at_last_step is True
     cli.main(["train", "--stage", "closed", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--no-precise-bn"])
     assert seen["cfg"].precise_bn is False
@@ -249,6 +303,27 @@ def test_il_synthesis_rescales_k_syn_or_only_the_new_class(nus, il_synthesis):
     assert rescaled and rescaled <= want
     with pytest.raises(ConfigError, match="il_synthesis"):
         TrainConfig(stage="open", data="d", out="o", init="m", il_synthesis="all")
+
+
+@pytest.mark.parametrize("keep", [False, True])
+def test_il_synthesis_stops_at_the_step_that_leaves_no_class_unknown(nus, keep):
+    from real_mini.training.trainer import make_sample
+
+    root, _, _ = nus
+    scans = open_dataset(root, "train")
+    split = NUSCENES_SPLIT
+    n = len(split.novel)
+    counts = {}
+    for step in (n - 1, n):
+        cfg = TrainConfig(stage="incremental", data=str(root), out="unused", world="nuscenes",
+                          init="m.pt", step=step, p_syn=1.0, min_points=1, augment=False,
+                          syn_at_last_step=keep)
+        counts[step] = sum(
+            int(make_sample(scans[i], split, cfg, np.random.default_rng(0),
+                            model_labels(scans[i], split, "upper"), known=step - 1)[2].sum())
+            for i in range(len(scans)))
+    assert counts[n - 1] > 0  # a novel class is still unknown: L_syn keeps M_i open-set
+    assert (counts[n] > 0) == keep
 
 
 def test_render_strip_writes_its_png_and_leaves_every_checkpoint_alone(nus, tmp_path):

@@ -63,12 +63,14 @@ PROTOCOLS = {
                       il_epochs=3),
     # closed 32 epochs: 16 left M_c underfit (nuScenes world: val mIoU_old 38.3 vs 41.6, the
     # train scans no better than val), and M_c's errors become the pseudo labels of IL.
-    # IL 8 epochs: on a 40-scan val split the sequential run ends at mIoU_novel 12.7 vs 11.6
-    # (4 epochs) and 5.0 at lr 2e-4 (measured; test never looked at)
+    # IL 16 epochs: on 40-scan val worlds (test never looked at), without L_syn at the last
+    # step, KITTI 18 + 1 mIoU_novel 21.7 vs 16.4 at 8 epochs and 18.6 at 8 epochs lr 2e-3;
+    # nuScenes 12 + 4 22.9 vs 19.0 at 8 epochs (mIoU_old unchanged); earlier, 4 -> 8 epochs
+    # took the sequential run's mIoU_novel from 11.6 to 12.7, and lr 2e-4 left it at 5.0
     # Lovász (Cylinder3D's second loss term): M_c on a 40-scan nuScenes val split, mIoU_old
     # 38.1 vs 36.1, at 1.5x the time per epoch; the quick protocol keeps its 10 minutes
     "full": Protocol({"train": 60, "val": 10, "test": 16}, 32, 4, 32, sweeps=SWEEPS,
-                     il_epochs=8, lovasz=1.0),
+                     il_epochs=16, lovasz=1.0),
 }
 
 

@@ -100,9 +100,16 @@ class TrainConfig:
     pseudo_unknown_filter: bool = False
     # pseudo-labelled points learn the teacher's closed-set distribution instead of its argmax
     pseudo_soft: bool = False
+    # pseudo labels from the teacher's logits corrected for its class weights (debiased_logits)
+    pseudo_debias: bool = False
     # incremental: rescale the objects of K_syn (Eq. 11 as written) or only those of the
     # step's new classes (the reference code's choice; it also lowers p_syn to 0.2) into unknowns
     il_synthesis: str = "k_syn"
+    # incremental: L_syn also at the step that leaves no novel class unknown (K_rn empty).
+    # Off: the synthesized unknowns then have no class to stand for and cost the new class
+    # (measured on 40-scan val worlds, IL 16 epochs: KITTI mIoU_novel 21.7 without vs 14.3
+    # with; nuScenes 12 + 4, 22.9 vs 15.0 at 8 epochs with; mIoU_old equal)
+    syn_at_last_step: bool = False
     # fine-tuning stages (open, incremental) keep the BatchNorm statistics of their init
     freeze_bn: bool = True
     # closed / upper: recompute the BatchNorm statistics over the train split once trained
@@ -163,17 +170,20 @@ class TrainConfig:
 
 #: fields added after runs were already saved, with the behaviour those runs had
 LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "il_synthesis": "k_syn",
-                   "lovasz": 0.0, "pseudo_soft": False, "precise_bn": False}
+                   "lovasz": 0.0, "pseudo_soft": False, "precise_bn": False,
+                   "syn_at_last_step": True, "pseudo_debias": False}
 #: fields that change where or how fast a run trains, not what it learns
 RUNTIME_FIELDS = {"resume", "threads", "device", "out"}
 #: of those new fields, the ones a stage never reads (``lovasz`` is refused outside
 #: closed / upper, so it always equals its legacy 0 there)
-UNUSED_BY_STAGE = {"closed": {"freeze_bn", "il_synthesis", "pseudo_soft"},
-                   "upper": {"freeze_bn", "il_synthesis", "pseudo_soft"},
-                   "open": {"il_synthesis", "pseudo_soft", "precise_bn"},
+_IL_ONLY = {"il_synthesis", "pseudo_soft", "syn_at_last_step", "pseudo_debias"}
+UNUSED_BY_STAGE = {"closed": {"freeze_bn"} | _IL_ONLY,
+                   "upper": {"freeze_bn"} | _IL_ONLY,
+                   "open": {"precise_bn"} | _IL_ONLY,
                    "incremental": {"precise_bn"}}
 #: what the IL baselines never read: they have no pseudo labels and no synthesis
-UNUSED_BY_IL_BASELINES = {"pseudo_unknown_filter", "pseudo_soft", "il_synthesis", "p_syn"}
+UNUSED_BY_IL_BASELINES = {"pseudo_unknown_filter", "pseudo_soft", "il_synthesis", "p_syn",
+                          "syn_at_last_step", "pseudo_debias"}
 
 
 def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
@@ -255,7 +265,8 @@ def make_sample(
             labels = model_labels(scan, split, "upper" if cfg.stage == "upper" else "closed")
     points = scan.points
     syn = np.zeros(len(labels), bool)
-    synthesize = cfg.stage == "open" or (cfg.stage == "incremental" and cfg.method == "real")
+    synthesize = cfg.stage == "open" or (cfg.stage == "incremental" and cfg.method == "real"
+                                         and (cfg.step < len(split.novel) or cfg.syn_at_last_step))
     if synthesize and cfg.synthesis != "none" and scan.instance is not None:
         ids = split.model_ids(split.k_syn)
         if cfg.stage == "incremental" and cfg.il_synthesis == "new":
@@ -314,6 +325,28 @@ def teacher_threshold(teacher: RealNet, cfg: TrainConfig, split: Split) -> float
         tqdm.write("[incremental] no val split: pseudo labels without the unknown filter")
         return None
     return pick_model_threshold(teacher, val, split, cfg.device)
+
+
+def teacher_class_weights(cfg: TrainConfig, split: Split, data: LidarDataset, n_scans: int
+                          ) -> torch.Tensor | None:
+    """The class weights (per model id) the IL teacher ``cfg.init`` was trained with.
+
+    Stored in checkpoints since the weights are used for debiased pseudo labels;
+    for an older open-set checkpoint they are recomputed from the closed-set
+    labels of this data set's train scans (what its OSeg stage weighted with).
+    None when the teacher was trained unweighted or they cannot be known.
+    """
+    payload = read_checkpoint(cfg.init)
+    if "class_weights" in payload:
+        w = payload["class_weights"]
+        return None if w is None else torch.tensor(w, dtype=torch.float32)
+    power = payload.get("train_config", {}).get("class_weight_power", cfg.class_weight_power)
+    if payload["stage"] != "open" or not power:
+        tqdm.write(f"[incremental] {cfg.init} stores no class weights: pseudo labels not "
+                   "debiased")
+        return None
+    labels = [model_labels(data[i], split, "closed") for i in range(n_scans)]
+    return class_weights(labels, 1 + split.num_old, power)
 
 
 def _given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int) -> dict[int, np.ndarray]:
@@ -447,9 +480,11 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     if cfg.stage == "incremental" and cfg.method == "real":
         th = teacher_threshold(teacher, cfg, split) if cfg.pseudo_unknown_filter else None
         meta_extra["teacher_threshold"] = th
+        tw = teacher_class_weights(cfg, split, data, n_scans) if cfg.pseudo_debias else None
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
             cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
-                                             cfg.pseudo_threshold, cfg.device, given.get(i), th)
+                                             cfg.pseudo_threshold, cfg.device, given.get(i), th,
+                                             tw)
         meta_extra["pseudo_label_quality"] = pseudo_label_quality(
             [data[i] for i in range(n_scans)], [cached_labels[i] for i in range(n_scans)],
             split, cfg.step)
@@ -466,6 +501,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
                                   np.random.default_rng(0), known=known)[1]
                       for i in range(n_scans)]
         weight = class_weights(labels_all, num_ids, cfg.class_weight_power).to(cfg.device)
+    # the next IL step's pseudo labels undo these (debiased_logits)
+    meta_extra["class_weights"] = None if weight is None else weight.cpu().tolist()
     start = 0
     last = out / "last.pt"
     if cfg.resume and rank == 0:
