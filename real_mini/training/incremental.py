@@ -23,6 +23,8 @@ Decisions (DESIGN.md Sec. 3):
 * pseudo-labelled points may also learn the teacher's whole closed-set
   distribution instead of its argmax (:func:`soft_targets`, ``pseudo_soft``);
   measured worse (the rare old classes fade), kept as an option;
+* the teacher's logits may be corrected for the class weights it was trained with
+  (:func:`debiased_logits`, ``pseudo_debias``); measured worse, an option;
 * points that are void in the data set's own annotation stay void;
 * the baselines the reference code lacks: **Finetune** (only the new labels,
   whole network: it forgets), **Feature extraction** (frozen f and old
@@ -107,8 +109,11 @@ def debiased_logits(closed: torch.Tensor, weights: torch.Tensor) -> torch.Tensor
     intend, for its own predictions). Used as pseudo labels, that lean is learned
     again under the student's own weights and grows at every IL step. Subtracting
     log w_y (logit adjustment, Menon et al., ICLR 2021) gives back the argmax of
-    p(y | x). Measured on the nuScenes world: the step-1 model labelled 4.4 times
-    as many train points barrier as there are, at a precision of 16 %.
+    p(y | x). Why it was tried: on the nuScenes world the step-1 model labelled more
+    than four times as many train points barrier as there are (precision 16 %).
+    Measured worse over the sequential run (mIoU 33.6 vs 35.9 after 4 steps): the
+    rarest classes lose their pseudo labels altogether (barrier, pedestrian and bus
+    fell to 0), so it is an option (``pseudo_debias``), off by default.
     ``weights`` is indexed by model id (entry 0, the unknown, unused).
     """
     w = weights.to(closed.device, closed.dtype)[1 : 1 + closed.shape[1]]

@@ -107,8 +107,8 @@ class TrainConfig:
     il_synthesis: str = "k_syn"
     # incremental: L_syn also at the step that leaves no novel class unknown (K_rn empty).
     # Off: the synthesized unknowns then have no class to stand for and cost the new class
-    # (measured on 40-scan val worlds, IL 16 epochs: KITTI mIoU_novel 21.7 without vs 14.3
-    # with; nuScenes 12 + 4, 22.9 vs 15.0 at 8 epochs with; mIoU_old equal)
+    # (measured on 40-scan val worlds: KITTI 18 + 1 at 16 epochs, mIoU_novel 21.7 without vs
+    # 14.3 with; nuScenes 12 + 4 at 8 epochs, 19.0 vs 15.0; mIoU_old within a point)
     syn_at_last_step: bool = False
     # fine-tuning stages (open, incremental) keep the BatchNorm statistics of their init
     freeze_bn: bool = True
