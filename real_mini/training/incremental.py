@@ -112,8 +112,8 @@ def debiased_logits(closed: torch.Tensor, weights: torch.Tensor) -> torch.Tensor
     p(y | x). Why it was tried: on the nuScenes world the step-1 model labelled more
     than four times as many train points barrier as there are (precision 16 %).
     Measured worse over the sequential run (mIoU 33.6 vs 35.9 after 4 steps): the
-    rarest classes lose their pseudo labels altogether (barrier, pedestrian and bus
-    fell to 0), so it is an option (``pseudo_debias``), off by default.
+    rare classes lose their pseudo labels altogether (bus, motorcycle, pedestrian and
+    barrier fell to 0), so it is an option (``pseudo_debias``), off by default.
     ``weights`` is indexed by model id (entry 0, the unknown, unused).
     """
     w = weights.to(closed.device, closed.dtype)[1 : 1 + closed.shape[1]]
