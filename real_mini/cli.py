@@ -210,6 +210,10 @@ def build_parser() -> argparse.ArgumentParser:
                    action=argparse.BooleanOptionalAction, default=None,
                    help="incremental: pseudo labels from the teacher's logits minus the log of "
                         "its class weights (default off)")
+    t.add_argument("--calibrate-pseudo", dest="pseudo_calibrate",
+                   action=argparse.BooleanOptionalAction, default=None,
+                   help="incremental: pseudo labels from the teacher's logits plus per-class "
+                        "offsets fitted on the val split (default off)")
     t.add_argument("--syn-at-last-step", dest="syn_at_last_step",
                    action=argparse.BooleanOptionalAction, default=None,
                    help="incremental: keep L_syn at the step that leaves no novel class "

@@ -12,6 +12,7 @@ from real_mini.evaluation.evaluate import il_metrics
 from real_mini.model.network import load_checkpoint
 from real_mini.training.incremental import (
     debiased_logits,
+    fit_logit_offsets,
     lwf_loss,
     merge_pseudo_labels,
     pseudo_labels,
@@ -85,14 +86,50 @@ def test_checkpoints_store_their_class_weights_and_debiasing_uses_them(nus, tmp_
     teacher, _ = load_checkpoint(m_o)
     scan = data[0]
     plain = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0)
+    k = NUSCENES_SPLIT.num_old
     ones = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0,
-                         teacher_weights=torch.ones_like(stored))
+                         logit_shift=debiased_logits(torch.zeros(1, k), torch.ones_like(stored))[0])
     np.testing.assert_array_equal(plain, ones)
-    fixed = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0, teacher_weights=stored)
+    fixed = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0,
+                          logit_shift=debiased_logits(torch.zeros(1, k), stored)[0])
     moved = (fixed != plain) & (plain >= 1)
     assert moved.any()
     # a label only moves from a class of larger weight to one of smaller weight
     assert (stored[plain[moved]] > stored[fixed[moved]]).all()
+
+
+def test_fit_logit_offsets_removes_a_class_bias_and_never_scores_lower():
+    rng = np.random.default_rng(0)
+    target = rng.integers(0, 3, 3000)
+    logits = np.eye(3)[target] * 2.0 + rng.normal(0, 0.6, (3000, 3))
+    logits[:, 2] += 1.5  # a teacher that leans toward class 2
+    b = fit_logit_offsets(logits, target)
+    assert _miou(logits, target, b) > _miou(logits, target, np.zeros(3)) + 0.05
+    assert b[2] - b[:2].mean() < -0.75  # the lean is (mostly) taken back
+    # already unbiased: nothing to gain, and the fit never scores below b = 0
+    fair = np.eye(3)[target] * 2.0 + rng.normal(0, 0.6, (3000, 3))
+    assert _miou(fair, target, fit_logit_offsets(fair, target)) >= _miou(fair, target,
+                                                                         np.zeros(3))
+
+
+def _miou(logits, target, b):
+    pred = (logits + b).argmax(1)
+    return np.mean([((pred == c) & (target == c)).sum() / ((pred == c) | (target == c)).sum()
+                    for c in range(logits.shape[1])])
+
+
+def test_calibrated_pseudo_labels_store_their_offsets_and_refuse_debias_too(nus, tmp_path):
+    root, out, m_o = nus
+    s1 = _small(root, tmp_path / "cal", "incremental", init=str(m_o), step=1,
+                pseudo_calibrate=True)
+    _, payload = load_checkpoint(s1)
+    shift = payload["pseudo_logit_shift"]
+    assert len(shift) == NUSCENES_SPLIT.num_old and all(-2 <= v <= 2 for v in shift)
+    plain = _small(root, tmp_path / "plain", "incremental", init=str(m_o), step=1)
+    assert load_checkpoint(plain)[1]["pseudo_logit_shift"] is None
+    with pytest.raises(ConfigError, match="choose one"):
+        TrainConfig(stage="incremental", data="d", out="o", init="m", pseudo_calibrate=True,
+                    pseudo_debias=True)
 
 
 def _small(world, out, stage, **kw):
@@ -216,6 +253,9 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
               "--syn-at-last-step"])
     assert seen["cfg"].pseudo_soft is True and seen["cfg"].pseudo_debias is True
     assert seen["cfg"].syn_at_last_step is True
+    cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
+              str(tmp_path / "o"), "--init", "m.pt", "--calibrate-pseudo"])
+    assert seen["cfg"].pseudo_calibrate is True
     cli.main(["train", "--stage", "closed", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--no-precise-bn"])
     assert seen["cfg"].precise_bn is False

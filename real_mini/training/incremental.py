@@ -25,6 +25,9 @@ Decisions (DESIGN.md Sec. 3):
   measured worse (the rare old classes fade), kept as an option;
 * the teacher's logits may be corrected for the class weights it was trained with
   (:func:`debiased_logits`, ``pseudo_debias``); measured worse, an option;
+* or shifted by per-class offsets fitted on the labelled val split
+  (:func:`fit_logit_offsets`, ``pseudo_calibrate``); measured better on one
+  val world, an option until the full protocol confirms it;
 * points that are void in the data set's own annotation stay void;
 * the baselines the reference code lacks: **Finetune** (only the new labels,
   whole network: it forgets), **Feature extraction** (frozen f and old
@@ -75,7 +78,7 @@ def void_mask(scan: Scan, split: Split) -> np.ndarray:
 def pseudo_labels(
     teacher: RealNet, scan: Scan, split: Split, step: int, known: int,
     threshold: float | None = None, device: str = "cpu", given: np.ndarray | None = None,
-    unknown_threshold: float | None = None, teacher_weights: torch.Tensor | None = None,
+    unknown_threshold: float | None = None, logit_shift: torch.Tensor | None = None,
 ) -> np.ndarray:
     """Eq. 12-13 for one scan: previous model's labels (pY_old = M_o(P), Eq. 13) + the new
     classes' GT.
@@ -83,13 +86,14 @@ def pseudo_labels(
     ``given`` replaces the new classes' ground truth (e.g. labels of the
     discovered objects only, :mod:`real_mini.evaluation.discovery`);
     ``unknown_threshold`` is the teacher's λ_th (Eq. 10), None keeps every point;
-    ``teacher_weights`` (per model id) are the class weights the teacher was trained
-    with: its logits are corrected for them first (:func:`debiased_logits`).
+    ``logit_shift`` (one value per closed-set column) is added to the teacher's
+    closed-set logits first: -log w of :func:`debiased_logits`, or the offsets of
+    :func:`fit_logit_offsets`.
     """
     out, _, _ = teacher.forward_scan(scan.points, device)
     closed = teacher.logits_closed(out)
-    if teacher_weights is not None:
-        closed = debiased_logits(closed, teacher_weights)
+    if logit_shift is not None:
+        closed = closed + logit_shift.to(closed.device, closed.dtype)
     conf, pred = F.softmax(closed, 1).max(1)
     pred = pred + 1  # closed column c is model id c + 1
     if unknown_threshold is not None and out.redundant is not None:
@@ -99,6 +103,62 @@ def pseudo_labels(
         given = model_labels(scan, split, "incremental", step=step, known=known)
     return merge_pseudo_labels(given, pred.cpu().numpy(), conf.cpu().numpy(),
                                void_mask(scan, split), threshold)
+
+
+def fit_logit_offsets(logits: np.ndarray, target: np.ndarray, grid: np.ndarray | None = None,
+                      sweeps: int = 2) -> np.ndarray:
+    """Per-class offsets b that maximise the mIoU of argmax(logits + b) on labelled points.
+
+    Bias calibration of the teacher before it writes pseudo labels: ``logits``
+    (N, K) are its closed-set logits on the val split, ``target`` (N,) the
+    column of each point's true class. Coordinate ascent over the classes, one
+    grid value at a time, keeping only changes that raise the mIoU (over the
+    classes present in ``target``), so the result never scores below b = 0.
+    Measured on the nuScenes world (the 10-scan protocol val split for the fit,
+    a separate 40-scan val world for the score, 16 epochs): the sequential run
+    scored 35.2, 35.5, 36.2, 36.7 (mIoU over 16 classes after each step) against
+    35.5, 35.8, 36.0, 35.9 without; barrier 34 vs 24 after step 4. An option
+    (``pseudo_calibrate``), not yet the default: one seed, and the full protocol
+    has not been run with it.
+    """
+    grid = np.linspace(-2.0, 2.0, 9) if grid is None else grid
+    k = logits.shape[1]
+    present = np.bincount(target, minlength=k) > 0
+
+    def miou(b: np.ndarray) -> float:
+        pred = (logits + b).argmax(1)
+        cm = np.bincount(target * k + pred, minlength=k * k).reshape(k, k)
+        inter = np.diag(cm)
+        union = cm.sum(0) + cm.sum(1) - inter
+        return float((inter[present] / np.maximum(union[present], 1)).mean())
+
+    best = np.zeros(k)
+    score = miou(best)
+    for _ in range(sweeps):
+        for c in range(k):
+            for value in grid:
+                trial = best.copy()
+                trial[c] = value
+                s = miou(trial)
+                if s > score + 1e-9:
+                    best, score = trial, s
+    return best
+
+
+@torch.no_grad()
+def calibration_offsets(teacher: RealNet, val, split: Split, device: str = "cpu"
+                        ) -> torch.Tensor:
+    """:func:`fit_logit_offsets` for ``teacher`` on the labelled val scans (its known classes)."""
+    known = teacher.config.num_promoted
+    logits, target = [], []
+    for i in range(len(val)):
+        t = model_labels(val[i], split, "eval", step=known)
+        keep = t > 0  # void and the classes still unknown to the teacher are left out
+        out, _, _ = teacher.forward_scan(val[i].points, device)
+        logits.append(teacher.logits_closed(out)[torch.from_numpy(keep).to(device)].cpu())
+        target.append(t[keep] - 1)
+    b = fit_logit_offsets(torch.cat(logits).numpy(), np.concatenate(target))
+    return torch.tensor(b, dtype=torch.float32)
 
 
 def debiased_logits(closed: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:

@@ -53,6 +53,8 @@ from real_mini.model.network import (
 )
 from real_mini.training.incremental import (
     IL_METHODS,
+    calibration_offsets,
+    debiased_logits,
     freeze_for_feature_extraction,
     lwf_loss,
     pseudo_labels,
@@ -102,6 +104,8 @@ class TrainConfig:
     pseudo_soft: bool = False
     # pseudo labels from the teacher's logits corrected for its class weights (debiased_logits)
     pseudo_debias: bool = False
+    # pseudo labels from the teacher's logits + per-class offsets fitted on val (max mIoU)
+    pseudo_calibrate: bool = False
     # incremental: rescale the objects of K_syn (Eq. 11 as written) or only those of the
     # step's new classes (the reference code's choice; it also lowers p_syn to 0.2) into unknowns
     il_synthesis: str = "k_syn"
@@ -136,6 +140,9 @@ class TrainConfig:
         if self.pseudo_soft and not (self.stage == "incremental" and self.method == "real"):
             raise ConfigError("pseudo_soft (--soft-pseudo) applies to --stage incremental "
                               "--method real only (the baselines have no pseudo labels)")
+        if self.pseudo_debias and self.pseudo_calibrate:
+            raise ConfigError("pseudo_debias and pseudo_calibrate both shift the teacher's "
+                              "logits; choose one (--debias-pseudo or --calibrate-pseudo)")
         if self.lovasz > 0 and self.stage not in ("closed", "upper"):
             raise ConfigError("lovasz applies to --stage closed / upper only (the open and "
                               "incremental losses are Eq. 8 / Eq. 11)")
@@ -171,19 +178,21 @@ class TrainConfig:
 #: fields added after runs were already saved, with the behaviour those runs had
 LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "il_synthesis": "k_syn",
                    "lovasz": 0.0, "pseudo_soft": False, "precise_bn": False,
-                   "syn_at_last_step": True, "pseudo_debias": False}
+                   "syn_at_last_step": True, "pseudo_debias": False,
+                   "pseudo_calibrate": False}
 #: fields that change where or how fast a run trains, not what it learns
 RUNTIME_FIELDS = {"resume", "threads", "device", "out"}
 #: of those new fields, the ones a stage never reads (``lovasz`` is refused outside
 #: closed / upper, so it always equals its legacy 0 there)
-_IL_ONLY = {"il_synthesis", "pseudo_soft", "syn_at_last_step", "pseudo_debias"}
+_IL_ONLY = {"il_synthesis", "pseudo_soft", "syn_at_last_step", "pseudo_debias",
+            "pseudo_calibrate"}
 UNUSED_BY_STAGE = {"closed": {"freeze_bn"} | _IL_ONLY,
                    "upper": {"freeze_bn"} | _IL_ONLY,
                    "open": {"precise_bn"} | _IL_ONLY,
                    "incremental": {"precise_bn"}}
 #: what the IL baselines never read: they have no pseudo labels and no synthesis
 UNUSED_BY_IL_BASELINES = {"pseudo_unknown_filter", "pseudo_soft", "il_synthesis", "p_syn",
-                          "syn_at_last_step", "pseudo_debias"}
+                          "syn_at_last_step", "pseudo_debias", "pseudo_calibrate"}
 
 
 def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
@@ -349,6 +358,28 @@ def teacher_class_weights(cfg: TrainConfig, split: Split, data: LidarDataset, n_
     return class_weights(labels, 1 + split.num_old, power)
 
 
+def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split, data: LidarDataset,
+                       n_scans: int) -> torch.Tensor | None:
+    """What is added to the teacher's closed-set logits before they become pseudo labels:
+    -log(class weights) (``pseudo_debias``), val-fitted offsets (``pseudo_calibrate``) or None."""
+    from real_mini.errors import FormatError
+
+    if cfg.pseudo_debias:
+        w = teacher_class_weights(cfg, split, data, n_scans)
+        if w is None:
+            return None
+        k = split.num_old + teacher.config.num_promoted
+        return debiased_logits(torch.zeros(1, k), w)[0]
+    if cfg.pseudo_calibrate:
+        try:
+            val = open_dataset(cfg.data, "val")
+        except (ConfigError, FormatError) as e:
+            raise ConfigError(f"--calibrate-pseudo fits the teacher on the labelled val split, "
+                              f"which {cfg.data} lacks ({e})") from e
+        return calibration_offsets(teacher, val, split, cfg.device)
+    return None
+
+
 def _given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int) -> dict[int, np.ndarray]:
     """The ``novel_labels`` file of an incremental step, by scan index (empty without one)."""
     if not cfg.novel_labels:
@@ -480,11 +511,12 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     if cfg.stage == "incremental" and cfg.method == "real":
         th = teacher_threshold(teacher, cfg, split) if cfg.pseudo_unknown_filter else None
         meta_extra["teacher_threshold"] = th
-        tw = teacher_class_weights(cfg, split, data, n_scans) if cfg.pseudo_debias else None
+        shift = pseudo_logit_shift(teacher, cfg, split, data, n_scans)
+        meta_extra["pseudo_logit_shift"] = None if shift is None else shift.tolist()
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
             cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
                                              cfg.pseudo_threshold, cfg.device, given.get(i), th,
-                                             tw)
+                                             shift)
         meta_extra["pseudo_label_quality"] = pseudo_label_quality(
             [data[i] for i in range(n_scans)], [cached_labels[i] for i in range(n_scans)],
             split, cfg.step)
