@@ -70,6 +70,10 @@ def test_checkpoints_store_their_class_weights_and_debiasing_uses_them(nus, tmp_
     _, payload = load_checkpoint(s1)
     w = torch.tensor(payload["class_weights"])
     assert len(w) == 1 + NUSCENES_SPLIT.num_old + 1 and (w >= 1).all() and (w > 1).any()
+    # the shift used for its pseudo labels is -log of the teacher's (M_o's) weights
+    w_o = torch.tensor(load_checkpoint(m_o)[1]["class_weights"])
+    np.testing.assert_allclose(payload["pseudo_logit_shift"],
+                               -torch.log(w_o[1:1 + NUSCENES_SPLIT.num_old]).numpy(), rtol=1e-6)
     # an open-set checkpoint from before the weights were stored: recomputed from its labels
     cfg = TrainConfig(stage="incremental", data=str(root), out="unused", world="nuscenes",
                       init=str(m_o), step=1, max_scans=2)
@@ -127,6 +131,23 @@ def test_calibrated_pseudo_labels_store_their_offsets_and_refuse_debias_too(nus,
     assert len(shift) == NUSCENES_SPLIT.num_old and all(-2 <= v <= 2 for v in shift)
     plain = _small(root, tmp_path / "plain", "incremental", init=str(m_o), step=1)
     assert load_checkpoint(plain)[1]["pseudo_logit_shift"] is None
+    # a teacher that already knows a novel class gets one offset per known class
+    s2 = _small(root, tmp_path / "cal2", "incremental", init=str(s1), step=2,
+                pseudo_calibrate=True)
+    assert len(load_checkpoint(s2)[1]["pseudo_logit_shift"]) == NUSCENES_SPLIT.num_old + 1
+    # the offsets reach the pseudo labels
+    teacher, _ = load_checkpoint(m_o)
+    scan = open_dataset(root, "train")[0]
+    shift = torch.zeros(NUSCENES_SPLIT.num_old)
+    plain_labels = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0)
+    shift[int(plain_labels[plain_labels >= 1][0]) - 1] = -100.0  # forbid one predicted class
+    moved = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0, logit_shift=shift)
+    assert not np.array_equal(moved, plain_labels)
+    for bad in ({"stage": "open", "pseudo_calibrate": True},
+                {"stage": "incremental", "method": "lwf", "pseudo_debias": True},
+                {"stage": "incremental", "pseudo_soft": True, "pseudo_calibrate": True}):
+        with pytest.raises(ConfigError):
+            TrainConfig(data="d", out="o", init="m", **bad)
     with pytest.raises(ConfigError, match="choose one"):
         TrainConfig(stage="incremental", data="d", out="o", init="m", pseudo_calibrate=True,
                     pseudo_debias=True)
@@ -249,10 +270,11 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
     assert cfg.pseudo_soft is False and cfg.p_syn == 0.2
     assert cfg.pseudo_debias is False and cfg.syn_at_last_step is False
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
-              str(tmp_path / "o"), "--init", "m.pt", "--soft-pseudo", "--debias-pseudo",
-              "--syn-at-last-step"])
-    assert seen["cfg"].pseudo_soft is True and seen["cfg"].pseudo_debias is True
-    assert seen["cfg"].syn_at_last_step is True
+              str(tmp_path / "o"), "--init", "m.pt", "--soft-pseudo"])
+    assert seen["cfg"].pseudo_soft is True
+    cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
+              str(tmp_path / "o"), "--init", "m.pt", "--debias-pseudo", "--syn-at-last-step"])
+    assert seen["cfg"].pseudo_debias is True and seen["cfg"].syn_at_last_step is True
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt", "--calibrate-pseudo"])
     assert seen["cfg"].pseudo_calibrate is True
@@ -276,6 +298,17 @@ def test_soft_pseudo_labels_train_and_change_what_is_learned(nus, tmp_path):
     w = "head.normal.weight"
     assert torch.isfinite(b.state_dict()[w]).all()
     assert not torch.equal(a.state_dict()[w], b.state_dict()[w])
+
+
+def test_saved_runs_before_syn_at_last_step_stay_reusable_except_at_the_last_step():
+    from real_mini.training.trainer import config_differences
+
+    for step, stale in ((3, False), (4, True)):  # nuScenes: 4 novel classes
+        cfg = TrainConfig(stage="incremental", data="d", out="o", init="m.pt",
+                          world="nuscenes", step=step)
+        saved = json.loads(json.dumps(dataclasses.asdict(cfg)))
+        del saved["syn_at_last_step"]  # a run saved before the field: it synthesized always
+        assert bool(config_differences(saved, cfg)) == stale
 
 
 def test_il_baselines_ignore_the_pseudo_label_fields_and_refuse_soft_labels():

@@ -45,6 +45,7 @@ from torch.nn import functional as F
 from real_mini.data.dataset import model_labels
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
+from real_mini.errors import ConfigError
 from real_mini.model.network import RealNet
 
 IL_METHODS = ("real", "finetune", "feature", "lwf")
@@ -113,7 +114,8 @@ def fit_logit_offsets(logits: np.ndarray, target: np.ndarray, grid: np.ndarray |
     (N, K) are its closed-set logits on the val split, ``target`` (N,) the
     column of each point's true class. Coordinate ascent over the classes, one
     grid value at a time, keeping only changes that raise the mIoU (over the
-    classes present in ``target``), so the result never scores below b = 0.
+    classes present in ``target``; absent classes keep 0), so the result never
+    scores below b = 0.
     Measured on the nuScenes world (the 10-scan protocol val split for the fit,
     a separate 40-scan val world for the score, 16 epochs): the sequential run
     scored 35.2, 35.5, 36.2, 36.7 (mIoU over 16 classes after each step) against
@@ -135,7 +137,8 @@ def fit_logit_offsets(logits: np.ndarray, target: np.ndarray, grid: np.ndarray |
     best = np.zeros(k)
     score = miou(best)
     for _ in range(sweeps):
-        for c in range(k):
+        # a class absent from the val points would only lose: pushing it down is free there
+        for c in np.flatnonzero(present):
             for value in grid:
                 trial = best.copy()
                 trial[c] = value
@@ -157,7 +160,11 @@ def calibration_offsets(teacher: RealNet, val, split: Split, device: str = "cpu"
         out, _, _ = teacher.forward_scan(val[i].points, device)
         logits.append(teacher.logits_closed(out)[torch.from_numpy(keep).to(device)].cpu())
         target.append(t[keep] - 1)
-    b = fit_logit_offsets(torch.cat(logits).numpy(), np.concatenate(target))
+    target = np.concatenate(target)
+    if len(target) == 0:
+        raise ConfigError("the val split has no labelled point of the teacher's known classes "
+                          "to fit the pseudo-label offsets on (--calibrate-pseudo)")
+    b = fit_logit_offsets(torch.cat(logits).numpy(), target)
     return torch.tensor(b, dtype=torch.float32)
 
 

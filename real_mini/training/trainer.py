@@ -140,6 +140,13 @@ class TrainConfig:
         if self.pseudo_soft and not (self.stage == "incremental" and self.method == "real"):
             raise ConfigError("pseudo_soft (--soft-pseudo) applies to --stage incremental "
                               "--method real only (the baselines have no pseudo labels)")
+        il_real = self.stage == "incremental" and self.method == "real"
+        for name in ("pseudo_debias", "pseudo_calibrate", "syn_at_last_step"):
+            if getattr(self, name) and not il_real:
+                raise ConfigError(f"{name} applies to --stage incremental --method real only")
+        if self.pseudo_soft and (self.pseudo_debias or self.pseudo_calibrate):
+            raise ConfigError("soft pseudo labels use the teacher's own distribution; they do "
+                              "not combine with --debias-pseudo / --calibrate-pseudo")
         if self.pseudo_debias and self.pseudo_calibrate:
             raise ConfigError("pseudo_debias and pseudo_calibrate both shift the teacher's "
                               "logits; choose one (--debias-pseudo or --calibrate-pseudo)")
@@ -202,6 +209,8 @@ def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
     ignore = RUNTIME_FIELDS | UNUSED_BY_STAGE.get(cfg.stage, set())
     if cfg.stage == "incremental" and cfg.method != "real":
         ignore = ignore | UNUSED_BY_IL_BASELINES
+    if cfg.stage == "incremental" and cfg.step < len(_split_for(cfg).novel):
+        ignore = ignore | {"syn_at_last_step"}  # read only at the last step
     keys = sorted((set(old) | set(now)) - ignore)
     return [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys if old.get(k) != now.get(k)]
 
@@ -374,8 +383,8 @@ def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split, data: L
         try:
             val = open_dataset(cfg.data, "val")
         except (ConfigError, FormatError) as e:
-            raise ConfigError(f"--calibrate-pseudo fits the teacher on the labelled val split, "
-                              f"which {cfg.data} lacks ({e})") from e
+            raise ConfigError(f"--calibrate-pseudo fits the teacher on the labelled val split "
+                              f"of {cfg.data}, which cannot be read ({e})") from e
         return calibration_offsets(teacher, val, split, cfg.device)
     return None
 
@@ -533,7 +542,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
                                   np.random.default_rng(0), known=known)[1]
                       for i in range(n_scans)]
         weight = class_weights(labels_all, num_ids, cfg.class_weight_power).to(cfg.device)
-    # the next IL step's pseudo labels undo these (debiased_logits)
+    # stored for the next IL step's --debias-pseudo (debiased_logits)
     meta_extra["class_weights"] = None if weight is None else weight.cpu().tolist()
     start = 0
     last = out / "last.pt"
