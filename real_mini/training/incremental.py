@@ -117,11 +117,11 @@ def fit_logit_offsets(logits: np.ndarray, target: np.ndarray, grid: np.ndarray |
     classes present in ``target``; absent classes keep 0), so the result never
     scores below b = 0.
     Measured on the nuScenes world (the 10-scan protocol val split for the fit,
-    a separate 40-scan val world for the score, 16 epochs): the sequential run
-    scored 35.2, 35.5, 36.2, 36.7 (mIoU over 16 classes after each step) against
-    35.5, 35.8, 36.0, 35.9 without; barrier 34 vs 24 after step 4. An option
-    (``pseudo_calibrate``), not yet the default: one seed, and the full protocol
-    has not been run with it.
+    a separate 40-scan val world for the score, 16 epochs), mIoU over 16 classes
+    after each sequential step: seed 0 35.2, 35.5, 36.2, 36.7 against 35.5, 35.8,
+    36.0, 35.9 without; seed 1 35.3, 36.1, 37.1, 37.5 against 35.6, 35.6, 35.9,
+    35.2 (barrier 35 vs 23, traffic cone 23 vs 14 after step 4). An option
+    (``pseudo_calibrate``) until the full protocol has run with it.
     """
     grid = np.linspace(-2.0, 2.0, 9) if grid is None else grid
     k = logits.shape[1]
