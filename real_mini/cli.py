@@ -199,34 +199,32 @@ def build_parser() -> argparse.ArgumentParser:
                    help="incremental: REAL (pseudo labels) or a baseline")
     t.add_argument("--pseudo-threshold", dest="pseudo_threshold", type=float,
                    help="incremental: keep pseudo labels with confidence >= this")
-    t.add_argument("--unknown-filter", dest="pseudo_unknown_filter",
-                   action=argparse.BooleanOptionalAction, default=None,
-                   help="incremental: no pseudo label where the teacher flags unknown (Eq. 10;"
-                        " default off)")
+    def switch(flag: str, dest: str, text: str) -> None:  # --x / --no-x; None: the default
+        t.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=None,
+                       help=text)
+
+    switch("--unknown-filter", "pseudo_unknown_filter",
+           "incremental: no pseudo label where the teacher flags unknown (Eq. 10; default off)")
     t.add_argument("--il-synthesis", dest="il_synthesis", choices=("k_syn", "new"),
                    help="incremental: rescale K_syn objects (Eq. 11, default) or only the new "
                         "class's (reference code)")
-    t.add_argument("--debias-pseudo", dest="pseudo_debias",
-                   action=argparse.BooleanOptionalAction, default=None,
-                   help="incremental: pseudo labels from the teacher's logits minus the log of "
-                        "its class weights (default off)")
-    t.add_argument("--calibrate-pseudo", dest="pseudo_calibrate",
-                   action=argparse.BooleanOptionalAction, default=None,
-                   help="incremental: pseudo labels from the teacher's logits plus per-class "
-                        "offsets fitted on the val split (default off)")
-    t.add_argument("--syn-at-last-step", dest="syn_at_last_step",
-                   action=argparse.BooleanOptionalAction, default=None,
-                   help="incremental: keep L_syn at the step that leaves no novel class "
-                        "unknown (default off)")
-    t.add_argument("--freeze-bn", dest="freeze_bn", action=argparse.BooleanOptionalAction,
-                   default=None, help="open/incremental: keep the init model's BatchNorm "
-                                      "statistics (default on)")
-    t.add_argument("--precise-bn", dest="precise_bn", action=argparse.BooleanOptionalAction,
-                   default=None, help="closed/upper: recompute the BatchNorm statistics over "
-                                      "the train split at the end (default on)")
-    t.add_argument("--soft-pseudo", dest="pseudo_soft", action=argparse.BooleanOptionalAction,
-                   default=None, help="incremental: pseudo-labelled points learn the teacher's "
-                                      "closed-set distribution, not its argmax")
+    switch("--debias-pseudo", "pseudo_debias",
+           "incremental: pseudo labels from the teacher's logits minus the log of its class "
+           "weights (default off)")
+    switch("--calibrate-pseudo", "pseudo_calibrate",
+           "incremental: pseudo labels from the teacher's logits plus per-class offsets "
+           "fitted on the val split (default off)")
+    switch("--syn-at-last-step", "syn_at_last_step",
+           "incremental: keep L_syn at the step that leaves no novel class unknown "
+           "(default off)")
+    switch("--freeze-bn", "freeze_bn",
+           "open/incremental: keep the init model's BatchNorm statistics (default on)")
+    switch("--precise-bn", "precise_bn",
+           "closed/upper: recompute the BatchNorm statistics over the train split at the end "
+           "(default on)")
+    switch("--soft-pseudo", "pseudo_soft",
+           "incremental: pseudo-labelled points learn the teacher's closed-set distribution, "
+           "not its argmax")
     t.add_argument("--lwf-temperature", dest="lwf_temperature", type=float)
     t.add_argument("--lwf-weight", dest="lwf_weight", type=float)
     t.set_defaults(func=_train)

@@ -137,13 +137,14 @@ class TrainConfig:
             raise ConfigError("epochs and batch_size must be >= 1")
         if self.lovasz < 0:
             raise ConfigError(f"lovasz must be >= 0, got {self.lovasz}")
-        if self.pseudo_soft and not (self.stage == "incremental" and self.method == "real"):
-            raise ConfigError("pseudo_soft (--soft-pseudo) applies to --stage incremental "
-                              "--method real only (the baselines have no pseudo labels)")
         il_real = self.stage == "incremental" and self.method == "real"
-        for name in ("pseudo_debias", "pseudo_calibrate", "syn_at_last_step"):
+        for name, flag in (("pseudo_soft", "soft-pseudo"), ("pseudo_debias", "debias-pseudo"),
+                           ("pseudo_calibrate", "calibrate-pseudo"),
+                           ("syn_at_last_step", "syn-at-last-step")):
             if getattr(self, name) and not il_real:
-                raise ConfigError(f"{name} applies to --stage incremental --method real only")
+                raise ConfigError(f"{name} (--{flag}) applies to --stage incremental --method "
+                                  "real only (the other stages and the baselines have no "
+                                  "pseudo labels or IL synthesis)")
         if self.pseudo_soft and (self.pseudo_debias or self.pseudo_calibrate):
             raise ConfigError("soft pseudo labels use the teacher's own distribution; they do "
                               "not combine with --debias-pseudo / --calibrate-pseudo")
