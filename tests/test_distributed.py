@@ -34,3 +34,26 @@ def test_two_process_gloo_training(tiny_world, tmp_path):
     model, payload = load_checkpoint(out / "model.pt")
     assert payload["epoch"] == 2
     assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+def _broadcast_worker(rank: int, init: str, results) -> None:
+    import torch.distributed as dist
+
+    from real_mini.training.trainer import broadcast_from_rank0
+
+    dist.init_process_group("gloo", init_method=init, rank=rank, world_size=2)
+    try:
+        got = broadcast_from_rank0(torch.full((3,), float(rank + 1)), "cpu")
+        results[rank] = (got.tolist(), broadcast_from_rank0(None, "cpu"))
+    finally:
+        dist.destroy_process_group()
+
+
+def test_pseudo_label_offsets_are_rank_0s_on_every_rank(tmp_path):
+    # each rank fits its own offsets; on CUDA they may differ, so rank 0's are shared
+    import torch.multiprocessing as mp
+
+    with mp.Manager() as manager:
+        results = manager.dict()
+        mp.spawn(_broadcast_worker, args=(f"file://{tmp_path / 'store'}", results), nprocs=2)
+        assert dict(results) == {0: ([1.0] * 3, None), 1: ([1.0] * 3, None)}

@@ -104,8 +104,10 @@ class TrainConfig:
     pseudo_soft: bool = False
     # pseudo labels from the teacher's logits corrected for its class weights (debiased_logits)
     pseudo_debias: bool = False
-    # pseudo labels from the teacher's logits + per-class offsets fitted on val (max mIoU)
-    pseudo_calibrate: bool = False
+    # pseudo labels from the teacher's logits + per-class offsets fitted on val (max mIoU,
+    # fit_logit_offsets). None: on for REAL's IL step when the data has a labelled val
+    # split and neither soft nor debiased pseudo labels are asked for; True insists on it
+    pseudo_calibrate: bool | None = None
     # incremental: rescale the objects of K_syn (Eq. 11 as written) or only those of the
     # step's new classes (the reference code's choice; it also lowers p_syn to 0.2) into unknowns
     il_synthesis: str = "k_syn"
@@ -332,16 +334,25 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
     return loss, parts
 
 
+def open_val(cfg: TrainConfig) -> tuple[LidarDataset | None, str]:
+    """The labelled val split of ``cfg.data`` and "", or None and why it cannot be read."""
+    from real_mini.errors import FormatError
+
+    try:
+        return open_dataset(cfg.data, "val"), ""
+    except (ConfigError, FormatError) as e:
+        return None, str(e)
+
+
 def teacher_threshold(teacher: RealNet, cfg: TrainConfig, split: Split) -> float | None:
     """The previous model's λ_th (Eq. 10) on the val split, for its pseudo labels; None
     (every point gets its closed-set label) when the data set has no labelled val split."""
-    from real_mini.errors import FormatError
     from real_mini.evaluation.evaluate import pick_model_threshold
 
-    try:
-        val = open_dataset(cfg.data, "val")
-    except (ConfigError, FormatError):
-        tqdm.write("[incremental] no val split: pseudo labels without the unknown filter")
+    val, why = open_val(cfg)
+    if val is None:
+        tqdm.write(f"[incremental] no val split ({why}): pseudo labels without the unknown "
+                   "filter")
         return None
     return pick_model_threshold(teacher, val, split, cfg.device)
 
@@ -371,23 +382,39 @@ def teacher_class_weights(cfg: TrainConfig, split: Split, data: LidarDataset, n_
 def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split, data: LidarDataset,
                        n_scans: int) -> torch.Tensor | None:
     """What is added to the teacher's closed-set logits before they become pseudo labels:
-    -log(class weights) (``pseudo_debias``), val-fitted offsets (``pseudo_calibrate``) or None."""
-    from real_mini.errors import FormatError
-
+    -log(class weights) (``pseudo_debias``), val-fitted offsets (``pseudo_calibrate``, by
+    default whenever the data has a labelled val split) or None."""
     if cfg.pseudo_debias:
         w = teacher_class_weights(cfg, split, data, n_scans)
         if w is None:
             return None
         k = split.num_old + teacher.config.num_promoted
         return debiased_logits(torch.zeros(1, k), w)[0]
-    if cfg.pseudo_calibrate:
-        try:
-            val = open_dataset(cfg.data, "val")
-        except (ConfigError, FormatError) as e:
+    if cfg.pseudo_calibrate is False or cfg.pseudo_soft:
+        return None
+    val, why = open_val(cfg)
+    if val is None:
+        if cfg.pseudo_calibrate:
             raise ConfigError(f"--calibrate-pseudo fits the teacher on the labelled val split "
-                              f"of {cfg.data}, which cannot be read ({e})") from e
-        return calibration_offsets(teacher, val, split, cfg.device)
-    return None
+                              f"of {cfg.data}, which cannot be read ({why})")
+        tqdm.write(f"[incremental] no val split ({why}): pseudo labels not calibrated")
+        return None
+    return calibration_offsets(teacher, val, split, cfg.device)
+
+
+def broadcast_from_rank0(value: torch.Tensor | None, device: str) -> torch.Tensor | None:
+    """``value`` as rank 0 computed it, on every rank of a ``torchrun`` launch.
+
+    Fitted from a forward pass: on CUDA two ranks may land a grid step apart, and
+    their pseudo labels would then disagree. Every rank must agree on None.
+    """
+    import torch.distributed as dist
+
+    if value is None or not dist.is_available() or not dist.is_initialized():
+        return value
+    t = value.to(device).contiguous()
+    dist.broadcast(t, 0)
+    return t.cpu()
 
 
 def _given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int) -> dict[int, np.ndarray]:
@@ -521,7 +548,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     if cfg.stage == "incremental" and cfg.method == "real":
         th = teacher_threshold(teacher, cfg, split) if cfg.pseudo_unknown_filter else None
         meta_extra["teacher_threshold"] = th
-        shift = pseudo_logit_shift(teacher, cfg, split, data, n_scans)
+        shift = broadcast_from_rank0(pseudo_logit_shift(teacher, cfg, split, data, n_scans),
+                                     cfg.device)
         meta_extra["pseudo_logit_shift"] = None if shift is None else shift.tolist()
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
             cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
