@@ -213,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
            "weights (default off)")
     switch("--calibrate-pseudo", "pseudo_calibrate",
            "incremental: pseudo labels from the teacher's logits plus per-class offsets "
-           "fitted on the val split (default: on when the data has a labelled val split)")
+           "fitted on the val split (default off)")
     switch("--syn-at-last-step", "syn_at_last_step",
            "incremental: keep L_syn at the step that leaves no novel class unknown "
            "(default off)")

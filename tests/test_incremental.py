@@ -131,12 +131,8 @@ def test_calibrated_pseudo_labels_store_their_offsets_and_refuse_debias_too(nus,
     shift = payload["pseudo_logit_shift"]
     assert len(shift) == NUSCENES_SPLIT.num_old and all(-2 <= v <= 2 for v in shift)
     assert any(v != 0 for v in shift)  # else the test below could not tell on from off
-    # calibration is the default where a val split exists; --no-calibrate-pseudo turns it off
-    default = _small(root, tmp_path / "default", "incremental", init=str(m_o), step=1)
-    assert load_checkpoint(default)[1]["pseudo_logit_shift"] == shift
-    plain = _small(root, tmp_path / "plain", "incremental", init=str(m_o), step=1,
-                   pseudo_calibrate=False)
-    assert load_checkpoint(plain)[1]["pseudo_logit_shift"] is None
+    plain = _small(root, tmp_path / "plain", "incremental", init=str(m_o), step=1)
+    assert load_checkpoint(plain)[1]["pseudo_logit_shift"] is None  # off by default
     # a teacher that already knows a novel class gets one offset per known class
     s2 = _small(root, tmp_path / "cal2", "incremental", init=str(s1), step=2,
                 pseudo_calibrate=True)
@@ -159,15 +155,13 @@ def test_calibrated_pseudo_labels_store_their_offsets_and_refuse_debias_too(nus,
                     pseudo_debias=True)
 
 
-def test_calibration_without_a_val_split_is_skipped_by_default_and_refused_when_asked(
-        nus, monkeypatch, capsys):
+def test_calibration_without_a_val_split_is_refused(nus, monkeypatch):
     root, _, m_o = nus
     teacher, _ = load_checkpoint(m_o)
     data = open_dataset(root, "train")
     monkeypatch.setattr(trainer, "open_val", lambda cfg: (None, "no split 'val'"))
     cfg = TrainConfig(stage="incremental", data=str(root), out="o", init=str(m_o))
     assert trainer.pseudo_logit_shift(teacher, cfg, NUSCENES_SPLIT, data, 2) is None
-    assert "not calibrated" in capsys.readouterr().out
     cfg = dataclasses.replace(cfg, pseudo_calibrate=True)
     with pytest.raises(ConfigError, match="no split 'val'"):
         trainer.pseudo_logit_shift(teacher, cfg, NUSCENES_SPLIT, data, 2)
@@ -289,7 +283,7 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
     assert cfg.pseudo_unknown_filter is True and cfg.freeze_bn is False
     assert cfg.pseudo_soft is False and cfg.p_syn == 0.2
     assert cfg.pseudo_debias is False and cfg.syn_at_last_step is False
-    assert cfg.pseudo_calibrate is None  # on wherever a val split exists
+    assert cfg.pseudo_calibrate is False
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt", "--soft-pseudo"])
     assert seen["cfg"].pseudo_soft is True

@@ -25,10 +25,10 @@ Decisions (DESIGN.md Sec. 3):
   measured worse (the rare old classes fade), kept as an option;
 * the teacher's logits may be corrected for the class weights it was trained with
   (:func:`debiased_logits`, ``pseudo_debias``); measured worse, an option;
-* **by default** they are shifted by per-class offsets fitted on the labelled
-  val split (:func:`fit_logit_offsets`, ``pseudo_calibrate``): the first variant
-  whose sequential run climbs at every step (docs/decisions.md); without a val
-  split the argmax is used as it is;
+* or shifted by per-class offsets fitted on the labelled val split
+  (:func:`fit_logit_offsets`, ``pseudo_calibrate``): the sequential run climbs
+  on a 40-scan val world, but the new class of the KITTI world paid for it in
+  the full and the quick protocol (docs/decisions.md), so it is an option;
 * points that are void in the data set's own annotation stay void;
 * the baselines the reference code lacks: **Finetune** (only the new labels,
   whole network: it forgets), **Feature extraction** (frozen f and old
@@ -121,8 +121,9 @@ def fit_logit_offsets(logits: np.ndarray, target: np.ndarray, grid: np.ndarray |
     a separate 40-scan val world for the score, 16 epochs), mIoU over 16 classes
     after each sequential step: seed 0 35.2, 35.5, 36.2, 36.7 against 35.5, 35.8,
     36.0, 35.9 without; seed 1 35.3, 36.1, 37.1, 37.5 against 35.6, 35.6, 35.9,
-    35.2 (barrier 35 vs 23, traffic cone 23 vs 14 after step 4). The default of
-    REAL's IL step (``pseudo_calibrate``).
+    35.2 (barrier 35 vs 23, traffic cone 23 vs 14 after step 4). But in the full
+    protocol the KITTI world's new class fell on val from 17.2 to 13.3 (and from
+    32.0 to 0.0 in the quick one), so it is an option (``pseudo_calibrate``).
     """
     grid = np.linspace(-2.0, 2.0, 9) if grid is None else grid
     k = logits.shape[1]

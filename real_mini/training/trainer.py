@@ -105,9 +105,8 @@ class TrainConfig:
     # pseudo labels from the teacher's logits corrected for its class weights (debiased_logits)
     pseudo_debias: bool = False
     # pseudo labels from the teacher's logits + per-class offsets fitted on val (max mIoU,
-    # fit_logit_offsets). None: on for REAL's IL step when the data has a labelled val
-    # split and neither soft nor debiased pseudo labels are asked for; True insists on it
-    pseudo_calibrate: bool | None = None
+    # fit_logit_offsets): off, it cost the new class on KITTI (docs/decisions.md)
+    pseudo_calibrate: bool = False
     # incremental: rescale the objects of K_syn (Eq. 11 as written) or only those of the
     # step's new classes (the reference code's choice; it also lowers p_syn to 0.2) into unknowns
     il_synthesis: str = "k_syn"
@@ -382,24 +381,20 @@ def teacher_class_weights(cfg: TrainConfig, split: Split, data: LidarDataset, n_
 def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split, data: LidarDataset,
                        n_scans: int) -> torch.Tensor | None:
     """What is added to the teacher's closed-set logits before they become pseudo labels:
-    -log(class weights) (``pseudo_debias``), val-fitted offsets (``pseudo_calibrate``, by
-    default whenever the data has a labelled val split) or None."""
+    -log(class weights) (``pseudo_debias``), val-fitted offsets (``pseudo_calibrate``) or None."""
     if cfg.pseudo_debias:
         w = teacher_class_weights(cfg, split, data, n_scans)
         if w is None:
             return None
         k = split.num_old + teacher.config.num_promoted
         return debiased_logits(torch.zeros(1, k), w)[0]
-    if cfg.pseudo_calibrate is False or cfg.pseudo_soft:
-        return None
-    val, why = open_val(cfg)
-    if val is None:
-        if cfg.pseudo_calibrate:
+    if cfg.pseudo_calibrate:
+        val, why = open_val(cfg)
+        if val is None:
             raise ConfigError(f"--calibrate-pseudo fits the teacher on the labelled val split "
                               f"of {cfg.data}, which cannot be read ({why})")
-        tqdm.write(f"[incremental] no val split ({why}): pseudo labels not calibrated")
-        return None
-    return calibration_offsets(teacher, val, split, cfg.device)
+        return calibration_offsets(teacher, val, split, cfg.device)
+    return None
 
 
 def broadcast_from_rank0(value: torch.Tensor | None, device: str) -> torch.Tensor | None:
