@@ -213,7 +213,10 @@ def build_parser() -> argparse.ArgumentParser:
            "weights (default off)")
     switch("--calibrate-pseudo", "pseudo_calibrate",
            "incremental: pseudo labels from the teacher's logits plus per-class offsets "
-           "fitted on the val split (default off)")
+           "fitted on the val split, for every teacher, M_o included (default off)")
+    switch("--calibrate-il-teacher", "calibrate_il_teacher",
+           "incremental: the val-fitted offsets when the teacher is itself an IL model "
+           "(from the second step on; default on)")
     switch("--syn-at-last-step", "syn_at_last_step",
            "incremental: keep L_syn at the step that leaves no novel class unknown "
            "(default off)")

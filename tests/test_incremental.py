@@ -132,11 +132,21 @@ def test_calibrated_pseudo_labels_store_their_offsets_and_refuse_debias_too(nus,
     assert len(shift) == NUSCENES_SPLIT.num_old and all(-2 <= v <= 2 for v in shift)
     assert any(v != 0 for v in shift)  # else the test below could not tell on from off
     plain = _small(root, tmp_path / "plain", "incremental", init=str(m_o), step=1)
-    assert load_checkpoint(plain)[1]["pseudo_logit_shift"] is None  # off by default
+    # off by default; calibrate_il_teacher (on) leaves M_o, an OSeg model, alone
+    assert load_checkpoint(plain)[1]["pseudo_logit_shift"] is None
     # a teacher that already knows a novel class gets one offset per known class
     s2 = _small(root, tmp_path / "cal2", "incremental", init=str(s1), step=2,
                 pseudo_calibrate=True)
     assert len(load_checkpoint(s2)[1]["pseudo_logit_shift"]) == NUSCENES_SPLIT.num_old + 1
+    # by default an IL teacher is calibrated: the same offsets as asked for explicitly
+    s1_plain = load_checkpoint(plain)[1]
+    assert s1_plain["train_config"]["calibrate_il_teacher"] is True
+    default = _small(root, tmp_path / "default2", "incremental", init=str(s1), step=2)
+    assert (load_checkpoint(default)[1]["pseudo_logit_shift"]
+            == load_checkpoint(s2)[1]["pseudo_logit_shift"])
+    off = _small(root, tmp_path / "off", "incremental", init=str(s1), step=2,
+                 calibrate_il_teacher=False)
+    assert load_checkpoint(off)[1]["pseudo_logit_shift"] is None
     # the offsets reach the pseudo labels
     teacher, _ = load_checkpoint(m_o)
     scan = open_dataset(root, "train")[0]
@@ -293,6 +303,10 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt", "--calibrate-pseudo"])
     assert seen["cfg"].pseudo_calibrate is True
+    assert seen["cfg"].calibrate_il_teacher is True
+    cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
+              str(tmp_path / "o"), "--init", "m.pt", "--no-calibrate-il-teacher"])
+    assert seen["cfg"].calibrate_il_teacher is False
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt", "--no-calibrate-pseudo"])
     assert seen["cfg"].pseudo_calibrate is False
@@ -326,6 +340,19 @@ def test_saved_runs_before_syn_at_last_step_stay_reusable_except_at_the_last_ste
                           world="nuscenes", step=step)
         saved = json.loads(json.dumps(dataclasses.asdict(cfg)))
         del saved["syn_at_last_step"]  # a run saved before the field: it synthesized always
+        assert bool(config_differences(saved, cfg)) == stale
+
+
+def test_steps_from_m_o_saved_before_calibrate_il_teacher_stay_reusable(nus, tmp_path):
+    from real_mini.training.trainer import config_differences
+
+    root, _, m_o = nus
+    s1 = _small(root, tmp_path / "s1", "incremental", init=str(m_o), step=1)
+    for init, stale in ((m_o, False), (s1, True)):  # M_o is never calibrated by default
+        cfg = TrainConfig(stage="incremental", data=str(root), out="o", init=str(init),
+                          world="nuscenes", step=2)
+        saved = json.loads(json.dumps(dataclasses.asdict(cfg)))
+        del saved["calibrate_il_teacher"]  # saved before the field: plain pseudo labels
         assert bool(config_differences(saved, cfg)) == stale
 
 

@@ -25,10 +25,11 @@ Decisions (DESIGN.md Sec. 3):
   measured worse (the rare old classes fade), kept as an option;
 * the teacher's logits may be corrected for the class weights it was trained with
   (:func:`debiased_logits`, ``pseudo_debias``); measured worse, an option;
-* or shifted by per-class offsets fitted on the labelled val split
-  (:func:`fit_logit_offsets`, ``pseudo_calibrate``): the sequential run climbs
-  on a 40-scan val world, but the new class of the KITTI world paid for it in
-  the full and the quick protocol (docs/decisions.md), so it is an option;
+* **from the second IL step on** (a teacher that learned from pseudo labels
+  itself) they are shifted by per-class offsets fitted on the labelled val
+  split (:func:`calibration_offsets`, ``calibrate_il_teacher``): the sequential
+  run then climbs at every step. Calibrating M_o too (``pseudo_calibrate``)
+  cost the KITTI world its new class, so that is an option;
 * points that are void in the data set's own annotation stay void;
 * the baselines the reference code lacks: **Finetune** (only the new labels,
   whole network: it forgets), **Feature extraction** (frozen f and old
@@ -124,6 +125,9 @@ def fit_logit_offsets(logits: np.ndarray, target: np.ndarray, grid: np.ndarray |
     35.2 (barrier 35 vs 23, traffic cone 23 vs 14 after step 4). But in the full
     protocol the KITTI world's new class fell on val from 17.2 to 13.3 (and from
     32.0 to 0.0 in the quick one), so it is an option (``pseudo_calibrate``).
+    Fitted only for teachers that learned from pseudo labels themselves (an IL
+    model, ``calibrate_il_teacher``, the default), the sequential run climbs at
+    every step on that val world, with both seeds (see :func:`calibration_offsets`).
     """
     grid = np.linspace(-2.0, 2.0, 9) if grid is None else grid
     k = logits.shape[1]
@@ -153,7 +157,21 @@ def fit_logit_offsets(logits: np.ndarray, target: np.ndarray, grid: np.ndarray |
 @torch.no_grad()
 def calibration_offsets(teacher: RealNet, val, split: Split, device: str = "cpu"
                         ) -> torch.Tensor:
-    """:func:`fit_logit_offsets` for ``teacher`` on the labelled val scans (its known classes)."""
+    """:func:`fit_logit_offsets` for ``teacher`` on the labelled val scans (its known classes).
+
+    By default (``calibrate_il_teacher``) only for a teacher that is itself an IL
+    model, i.e. from the second sequential step on. Such a teacher learned every
+    class from the pseudo labels of a class-weighted model, and its lean grows at
+    each step: the step-1 model of the nuScenes world labels four times as many
+    train points barrier as there are. M_o learned from ground truth, so a step
+    from M_o (Tab. 3 / Tab. 4) is unchanged: calibrating M_o too cost the KITTI
+    world its new class (val mIoU_novel 17.2 -> 13.3). Sequential run on a
+    40-scan val world (16 epochs, mIoU over 16 classes after steps 1-4, step 1
+    shared): seed 0 35.5, 36.3, 37.2, 37.7 against 35.5, 35.8, 36.0, 35.9
+    without; seed 1 35.6, 35.9, 37.1, 37.5 against 35.6, 35.6, 35.9, 35.2.
+    Offsets only for the classes learned in IL steps (M_c's kept 0) gained less:
+    36.3 and 35.9 after step 4.
+    """
     known = teacher.config.num_promoted
     logits, target = [], []
     for i in range(len(val)):

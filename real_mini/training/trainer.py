@@ -105,8 +105,12 @@ class TrainConfig:
     # pseudo labels from the teacher's logits corrected for its class weights (debiased_logits)
     pseudo_debias: bool = False
     # pseudo labels from the teacher's logits + per-class offsets fitted on val (max mIoU,
-    # fit_logit_offsets): off, it cost the new class on KITTI (docs/decisions.md)
+    # fit_logit_offsets) for every teacher, M_o included: off, it cost the new class on KITTI
     pseudo_calibrate: bool = False
+    # the same offsets, but only when the teacher is itself an IL model, trained on pseudo
+    # labels (calibration_offsets): from the second sequential step on; a step from M_o
+    # is unchanged
+    calibrate_il_teacher: bool = True
     # incremental: rescale the objects of K_syn (Eq. 11 as written) or only those of the
     # step's new classes (the reference code's choice; it also lowers p_syn to 0.2) into unknowns
     il_synthesis: str = "k_syn"
@@ -188,20 +192,21 @@ class TrainConfig:
 LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "il_synthesis": "k_syn",
                    "lovasz": 0.0, "pseudo_soft": False, "precise_bn": False,
                    "syn_at_last_step": True, "pseudo_debias": False,
-                   "pseudo_calibrate": False}
+                   "pseudo_calibrate": False, "calibrate_il_teacher": False}
 #: fields that change where or how fast a run trains, not what it learns
 RUNTIME_FIELDS = {"resume", "threads", "device", "out"}
 #: of those new fields, the ones a stage never reads (``lovasz`` is refused outside
 #: closed / upper, so it always equals its legacy 0 there)
 _IL_ONLY = {"il_synthesis", "pseudo_soft", "syn_at_last_step", "pseudo_debias",
-            "pseudo_calibrate"}
+            "pseudo_calibrate", "calibrate_il_teacher"}
 UNUSED_BY_STAGE = {"closed": {"freeze_bn"} | _IL_ONLY,
                    "upper": {"freeze_bn"} | _IL_ONLY,
                    "open": {"precise_bn"} | _IL_ONLY,
                    "incremental": {"precise_bn"}}
 #: what the IL baselines never read: they have no pseudo labels and no synthesis
 UNUSED_BY_IL_BASELINES = {"pseudo_unknown_filter", "pseudo_soft", "il_synthesis", "p_syn",
-                          "syn_at_last_step", "pseudo_debias", "pseudo_calibrate"}
+                          "syn_at_last_step", "pseudo_debias", "pseudo_calibrate",
+                          "calibrate_il_teacher"}
 
 
 def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
@@ -213,8 +218,20 @@ def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
         ignore = ignore | UNUSED_BY_IL_BASELINES
     if cfg.stage == "incremental" and cfg.step < len(_split_for(cfg).novel):
         ignore = ignore | {"syn_at_last_step"}  # read only at the last step
+    if cfg.stage == "incremental" and _teacher_is_oseg(cfg):
+        ignore = ignore | {"calibrate_il_teacher"}  # read only for an IL teacher
     keys = sorted((set(old) | set(now)) - ignore)
     return [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys if old.get(k) != now.get(k)]
+
+
+def _teacher_is_oseg(cfg: TrainConfig) -> bool:
+    """Whether the IL teacher ``cfg.init`` is an OSeg model M_o (not itself an IL model)."""
+    from real_mini.errors import CheckpointError
+
+    try:
+        return read_checkpoint(cfg.init)["stage"] == "open"
+    except CheckpointError:  # train() reports it; nothing may be ignored then
+        return False
 
 
 def _split_for(cfg: TrainConfig) -> Split:
@@ -381,7 +398,9 @@ def teacher_class_weights(cfg: TrainConfig, split: Split, data: LidarDataset, n_
 def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split, data: LidarDataset,
                        n_scans: int) -> torch.Tensor | None:
     """What is added to the teacher's closed-set logits before they become pseudo labels:
-    -log(class weights) (``pseudo_debias``), val-fitted offsets (``pseudo_calibrate``) or None."""
+    -log(class weights) (``pseudo_debias``), val-fitted offsets for every class
+    (``pseudo_calibrate``) or, by default, only for a teacher that is itself an IL
+    model (``calibrate_il_teacher``), or None."""
     if cfg.pseudo_debias:
         w = teacher_class_weights(cfg, split, data, n_scans)
         if w is None:
@@ -393,6 +412,13 @@ def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split, data: L
         if val is None:
             raise ConfigError(f"--calibrate-pseudo fits the teacher on the labelled val split "
                               f"of {cfg.data}, which cannot be read ({why})")
+        return calibration_offsets(teacher, val, split, cfg.device)
+    if cfg.calibrate_il_teacher and not cfg.pseudo_soft and teacher.config.num_promoted:
+        val, why = open_val(cfg)
+        if val is None:
+            tqdm.write(f"[incremental] no val split ({why}): pseudo labels of the IL teacher "
+                       "not calibrated")
+            return None
         return calibration_offsets(teacher, val, split, cfg.device)
     return None
 
