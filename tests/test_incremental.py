@@ -165,13 +165,19 @@ def test_calibrated_pseudo_labels_store_their_offsets_and_refuse_debias_too(nus,
                     pseudo_debias=True)
 
 
-def test_calibration_without_a_val_split_is_refused(nus, monkeypatch):
+def test_calibration_without_a_val_split_is_refused_or_skipped(nus, monkeypatch, tmp_path,
+                                                                capsys):
     root, _, m_o = nus
     teacher, _ = load_checkpoint(m_o)
+    il_teacher, _ = load_checkpoint(_small(root, tmp_path / "s1", "incremental",
+                                           init=str(m_o), step=1))
     data = open_dataset(root, "train")
     monkeypatch.setattr(trainer, "open_val", lambda cfg: (None, "no split 'val'"))
     cfg = TrainConfig(stage="incremental", data=str(root), out="o", init=str(m_o))
     assert trainer.pseudo_logit_shift(teacher, cfg, NUSCENES_SPLIT, data, 2) is None
+    # the default calibration of an IL teacher is skipped, and says so
+    assert trainer.pseudo_logit_shift(il_teacher, cfg, NUSCENES_SPLIT, data, 2) is None
+    assert "not calibrated" in capsys.readouterr().out
     cfg = dataclasses.replace(cfg, pseudo_calibrate=True)
     with pytest.raises(ConfigError, match="no split 'val'"):
         trainer.pseudo_logit_shift(teacher, cfg, NUSCENES_SPLIT, data, 2)

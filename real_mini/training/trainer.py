@@ -407,20 +407,19 @@ def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split, data: L
             return None
         k = split.num_old + teacher.config.num_promoted
         return debiased_logits(torch.zeros(1, k), w)[0]
-    if cfg.pseudo_calibrate:
-        val, why = open_val(cfg)
-        if val is None:
+    il_teacher = teacher.config.num_promoted > 0  # M_o has promoted no RC yet
+    if not (cfg.pseudo_calibrate or (cfg.calibrate_il_teacher and il_teacher
+                                     and not cfg.pseudo_soft)):
+        return None
+    val, why = open_val(cfg)
+    if val is None:
+        if cfg.pseudo_calibrate:
             raise ConfigError(f"--calibrate-pseudo fits the teacher on the labelled val split "
                               f"of {cfg.data}, which cannot be read ({why})")
-        return calibration_offsets(teacher, val, split, cfg.device)
-    if cfg.calibrate_il_teacher and not cfg.pseudo_soft and teacher.config.num_promoted:
-        val, why = open_val(cfg)
-        if val is None:
-            tqdm.write(f"[incremental] no val split ({why}): pseudo labels of the IL teacher "
-                       "not calibrated")
-            return None
-        return calibration_offsets(teacher, val, split, cfg.device)
-    return None
+        tqdm.write(f"[incremental] no val split ({why}): pseudo labels of the IL teacher not "
+                   "calibrated")
+        return None
+    return calibration_offsets(teacher, val, split, cfg.device)
 
 
 def broadcast_from_rank0(value: torch.Tensor | None, device: str) -> torch.Tensor | None:
