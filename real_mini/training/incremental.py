@@ -48,6 +48,7 @@ from real_mini.data.dataset import model_labels
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
 from real_mini.errors import ConfigError
+from real_mini.evaluation.metrics import confusion_matrix, miou
 from real_mini.model.network import RealNet
 
 IL_METHODS = ("real", "finetune", "feature", "lwf")
@@ -117,38 +118,26 @@ def fit_logit_offsets(logits: np.ndarray, target: np.ndarray, grid: np.ndarray |
     column of each point's true class. Coordinate ascent over the classes, one
     grid value at a time, keeping only changes that raise the mIoU (over the
     classes present in ``target``; absent classes keep 0), so the result never
-    scores below b = 0.
-    Measured on the nuScenes world (the 10-scan protocol val split for the fit,
-    a separate 40-scan val world for the score, 16 epochs), mIoU over 16 classes
-    after each sequential step: seed 0 35.2, 35.5, 36.2, 36.7 against 35.5, 35.8,
-    36.0, 35.9 without; seed 1 35.3, 36.1, 37.1, 37.5 against 35.6, 35.6, 35.9,
-    35.2 (barrier 35 vs 23, traffic cone 23 vs 14 after step 4). But in the full
-    protocol the KITTI world's new class fell on val from 17.2 to 13.3 (and from
-    32.0 to 0.0 in the quick one), so it is an option (``pseudo_calibrate``).
-    Fitted only for teachers that learned from pseudo labels themselves (an IL
-    model, ``calibrate_il_teacher``, the default), the sequential run climbs at
-    every step on that val world, with both seeds (see :func:`calibration_offsets`).
+    scores below b = 0. What it was measured to do, for M_o and for IL teachers:
+    :func:`calibration_offsets`.
     """
     grid = np.linspace(-2.0, 2.0, 9) if grid is None else grid
     k = logits.shape[1]
-    present = np.bincount(target, minlength=k) > 0
+    present = np.flatnonzero(np.bincount(target, minlength=k)).tolist()
 
-    def miou(b: np.ndarray) -> float:
-        pred = (logits + b).argmax(1)
-        cm = np.bincount(target * k + pred, minlength=k * k).reshape(k, k)
-        inter = np.diag(cm)
-        union = cm.sum(0) + cm.sum(1) - inter
-        return float((inter[present] / np.maximum(union[present], 1)).mean())
+    def score_of(b: np.ndarray) -> float:
+        return miou(confusion_matrix(target, (logits + b).argmax(1), k), present)
 
     best = np.zeros(k)
-    score = miou(best)
+    score = score_of(best)
     for _ in range(sweeps):
-        # a class absent from the val points would only lose: pushing it down is free there
-        for c in np.flatnonzero(present):
+        # absent classes keep 0: pushing one down only removes its false positives on
+        # val, a gain that says nothing about the points it will label
+        for c in present:
             for value in grid:
                 trial = best.copy()
                 trial[c] = value
-                s = miou(trial)
+                s = score_of(trial)
                 if s > score + 1e-9:
                     best, score = trial, s
     return best
@@ -170,7 +159,9 @@ def calibration_offsets(teacher: RealNet, val, split: Split, device: str = "cpu"
     shared): seed 0 35.5, 36.3, 37.2, 37.7 against 35.5, 35.8, 36.0, 35.9
     without; seed 1 35.6, 35.9, 37.1, 37.5 against 35.6, 35.6, 35.9, 35.2.
     Offsets only for the classes learned in IL steps (M_c's kept 0) gained less:
-    36.3 and 35.9 after step 4.
+    36.3 and 35.9 after step 4; offsets for every teacher, M_o included
+    (``pseudo_calibrate``), climbed too (seed 0 35.2, 35.5, 36.2, 36.7; seed 1
+    35.3, 36.1, 37.1, 37.5) but lost the KITTI world's new class at step 1.
     """
     known = teacher.config.num_promoted
     logits, target = [], []
@@ -183,7 +174,8 @@ def calibration_offsets(teacher: RealNet, val, split: Split, device: str = "cpu"
     target = np.concatenate(target)
     if len(target) == 0:
         raise ConfigError("the val split has no labelled point of the teacher's known classes "
-                          "to fit the pseudo-label offsets on (--calibrate-pseudo)")
+                          "to fit the pseudo-label offsets on (--calibrate-pseudo, "
+                          "--calibrate-il-teacher)")
     b = fit_logit_offsets(torch.cat(logits).numpy(), target)
     return torch.tensor(b, dtype=torch.float32)
 

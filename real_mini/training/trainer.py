@@ -41,7 +41,7 @@ from tqdm.auto import tqdm
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_json_atomic
 from real_mini.data.taxonomy import IGNORE, Split
-from real_mini.errors import ConfigError
+from real_mini.errors import CheckpointError, ConfigError, FormatError
 from real_mini.model.network import (
     SENSOR_GEOMETRY,
     ModelConfig,
@@ -218,20 +218,19 @@ def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
         ignore = ignore | UNUSED_BY_IL_BASELINES
     if cfg.stage == "incremental" and cfg.step < len(_split_for(cfg).novel):
         ignore = ignore | {"syn_at_last_step"}  # read only at the last step
-    if cfg.stage == "incremental" and _teacher_is_oseg(cfg):
+    if "calibrate_il_teacher" not in ignore and not _init_is_il_model(cfg):
         ignore = ignore | {"calibrate_il_teacher"}  # read only for an IL teacher
     keys = sorted((set(old) | set(now)) - ignore)
     return [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys if old.get(k) != now.get(k)]
 
 
-def _teacher_is_oseg(cfg: TrainConfig) -> bool:
-    """Whether the IL teacher ``cfg.init`` is an OSeg model M_o (not itself an IL model)."""
-    from real_mini.errors import CheckpointError
-
+def _init_is_il_model(cfg: TrainConfig) -> bool:
+    """Whether the IL teacher ``cfg.init`` is itself an IL model (it promoted an RC), the
+    test :func:`pseudo_logit_shift` makes on the loaded teacher."""
     try:
-        return read_checkpoint(cfg.init)["stage"] == "open"
+        return read_checkpoint(cfg.init)["model_config"].get("num_promoted", 0) > 0
     except CheckpointError:  # train() reports it; nothing may be ignored then
-        return False
+        return True
 
 
 def _split_for(cfg: TrainConfig) -> Split:
@@ -352,8 +351,6 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
 
 def open_val(cfg: TrainConfig) -> tuple[LidarDataset | None, str]:
     """The labelled val split of ``cfg.data`` and "", or None and why it cannot be read."""
-    from real_mini.errors import FormatError
-
     try:
         return open_dataset(cfg.data, "val"), ""
     except (ConfigError, FormatError) as e:
