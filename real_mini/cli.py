@@ -189,7 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lambda-syn", dest="lambda_syn", type=float)
     t.add_argument("--p-syn", dest="p_syn", type=float)
     t.add_argument("--synthesis", choices=("plain", "ground", "none"))
-    t.add_argument("--lovasz", type=float, help="closed/upper: weight of a Lovász-softmax term")
+    t.add_argument("--lovasz", type=float,
+                   help="closed/upper/incremental: weight of a Lovász-softmax term (off in IL "
+                   "by default: it cost the KITTI world's new class on val)")
     t.add_argument("--seed", type=int)
     t.add_argument("--device")
     t.add_argument("--threads", type=int)

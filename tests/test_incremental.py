@@ -469,3 +469,38 @@ def test_render_strip_writes_its_png_and_leaves_every_checkpoint_alone(nus, tmp_
     with pytest.raises(RenderError, match=r"\.png"):
         save_png(np.zeros((2, 2, 3), np.uint8), s1)
     assert s1.read_bytes() == before
+
+
+def test_reused_runs_must_come_from_the_same_data(nus, tmp_path):
+    import shutil
+
+    from real_mini.data.generate import generate_world
+    from real_mini.experiments.oseg import train_or_reuse
+
+    root, _, m_o = nus
+    world = tmp_path / "w"
+    shutil.copytree(root, world)
+
+    def cfg(name, init, step):
+        return TrainConfig(stage="incremental", data=str(world), out=str(tmp_path / name),
+                           world="nuscenes", epochs=1, max_scans=2, model=SMALL,
+                           init=str(init), step=step)
+
+    s1 = train_or_reuse(cfg("s1", m_o, 1))
+    s2 = train_or_reuse(cfg("s2", s1, 2))  # its teacher is an IL model: offsets from val
+    assert set(json.loads((s1.parent / trainer.DATA_FINGERPRINT).read_text())) == {"train"}
+    assert set(json.loads((s2.parent / trainer.DATA_FINGERPRINT).read_text())) == {"train",
+                                                                                    "val"}
+    # the same world generated with a larger val split: the train scans are the same ones
+    generate_world("nuscenes", world, {"train": 2, "val": 2, "test": 1}, seed=1,
+                   progress=False, force=True)
+    stamp = s1.stat().st_mtime_ns
+    assert train_or_reuse(cfg("s1", m_o, 1)) == s1 and s1.stat().st_mtime_ns == stamp
+    with pytest.raises(ConfigError, match="val split .* changed"):
+        train_or_reuse(cfg("s2", s1, 2))
+    assert s2.exists()  # refused, not deleted
+    # another seed changes the train scans: nothing trained on them is reused
+    generate_world("nuscenes", world, {"train": 2, "val": 2, "test": 1}, seed=2,
+                   progress=False, force=True)
+    with pytest.raises(ConfigError, match="train split .* changed"):
+        train_or_reuse(cfg("s1", m_o, 1))

@@ -54,6 +54,24 @@ def test_void_and_synthesized_points_are_left_out_of_calibration():
     assert set(parts) == {"loss", "l_ori", "l_uk", "l_syn"}
 
 
+def test_il_lovasz_term_scores_the_closed_set_columns_of_known_points():
+    from real_mini.training.losses import lovasz_softmax
+
+    torch.manual_seed(0)
+    logits = torch.randn(6, 4, requires_grad=True)
+    target = torch.tensor([IGNORE, UNKNOWN, 3, 1, 2, 1])
+    syn = torch.tensor([False, True, False, False, False, False])
+    plain, _ = oseg_loss(logits, target, syn)
+    total, parts = oseg_loss(logits, target, syn, lovasz=0.5)
+    # the unknown column is not a class of Eq. 14's prediction: left out, ids shifted by one
+    known = torch.tensor([2, 3, 4, 5])
+    lz = lovasz_softmax(F.softmax(logits[known, 1:], 1), target[known] - 1)
+    assert math.isclose(parts["lovasz"], lz.item(), rel_tol=1e-6)
+    assert math.isclose(total.item(), plain.item() + 0.5 * lz.item(), rel_tol=1e-5)
+    total.backward()
+    assert logits.grad[0].abs().sum() == 0  # void points take no part
+
+
 def test_closed_loss_shifts_model_ids():
     logits = torch.tensor([[3.0, 0.0], [0.0, 3.0]])
     target = torch.tensor([1, IGNORE])

@@ -241,3 +241,21 @@ def test_panels_and_atomic_save(tmp_path) -> None:
         save_png(img.astype(np.float32), tmp_path / "bad.png")
     assert not any(p.name.startswith(".bad") for p in tmp_path.iterdir())
     assert not (tmp_path / "bad.png").exists()
+
+
+@pytest.mark.parametrize("world", ["kitti", "nuscenes"])
+def test_figure_palette_keeps_pink_for_unknown_and_every_class_apart(world):
+    from real_mini.data.taxonomy import UNKNOWN, UNKNOWN_RGB, get_split
+    from real_mini.rendering.views import LOOKALIKE_DIST, TWIN_DIST, figure_palette
+
+    split = get_split(world)
+    pal = figure_palette(split).astype(np.int64)
+    assert tuple(pal[UNKNOWN]) == UNKNOWN_RGB
+    known = np.delete(pal, UNKNOWN, axis=0)
+    assert (np.linalg.norm(known - np.asarray(UNKNOWN_RGB), axis=1) >= LOOKALIKE_DIST).all()
+    gaps = np.linalg.norm(known[:, None] - known[None], axis=2)[np.triu_indices(len(known), 1)]
+    assert gaps.min() >= TWIN_DIST
+    # a class that is neither pinkish nor a twin keeps its data set's colour
+    own = split.model_palette().astype(np.int64)
+    car = split.model_classes.index("car")
+    assert (pal[car] == own[car]).all()

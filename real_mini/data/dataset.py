@@ -16,6 +16,7 @@ Which labels a stage may see (paper Sec. 5.1) is decided in one place,
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -104,6 +105,24 @@ class LidarDataset:
 
     def names(self) -> list[str]:
         return [n for n, _ in self.entries]
+
+    def fingerprint(self) -> str:
+        """A digest of which scans this split holds and of their files' sizes.
+
+        A run records the fingerprints of the splits it read, so that a reused
+        checkpoint is known to come from the same data (``train_or_reuse``):
+        a world regenerated with another seed or other split sizes changes them.
+        Sizes, not contents: hashing a real data set (SemanticKITTI: 46 GB)
+        would take longer than the check saves.
+        """
+        h = hashlib.sha256(self.format.encode())
+        for name, entry in self.entries:
+            files = [self.root / p for p in entry.values()]
+            if self.format == "semantickitti":
+                files.append(formats.kitti_label_path(self.root / entry["lidar"]))
+            sizes = [f.stat().st_size if f.is_file() else -1 for f in files]
+            h.update(json.dumps([name, sorted(entry.items()), sizes]).encode())
+        return h.hexdigest()[:16]
 
 
 def read_index(root: Path) -> dict | None:

@@ -94,6 +94,7 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
             model, payload = load_checkpoint(init, split=split)
             steps.append({"step": k, "checkpoint": init,
                           "pseudo_labels": payload.get("pseudo_label_quality"),
+                          "val": il_metrics(model, val, split, n, device),
                           "test": il_metrics(model, test, split, n, device)})
         result["sequential"] = steps
         il_figures(result, oseg, out / "renders", device)
@@ -194,7 +195,14 @@ def il_markdown(result: dict, split: Split) -> str:
             cells = ["–" if r["iou"].get(c) is None else f"{r['iou'][c]:.1f}" for c in classes]
             cells += [f"{r['miou']:.1f}", f"{r['miou_novel']:.1f}", f"{r['miou_old']:.1f}"]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
-        quality = [(s["step"], s.get("pseudo_labels")) for s in result["sequential"]]
+        steps = result["sequential"]
+        if all("val" in s for s in steps):  # the split design choices are made on
+            per_step = {k: " / ".join(f"{s['val'][k]:.1f}" for s in steps)
+                        for k in ("miou", "miou_novel", "miou_old")}
+            lines += ["", "The same steps on the val split (where design choices are made): "
+                      f"mIoU {per_step['miou']}, mIoU_novel {per_step['miou_novel']}, "
+                      f"mIoU_old {per_step['miou_old']}."]
+        quality = [(s["step"], s.get("pseudo_labels")) for s in steps]
         if all(q for _, q in quality):
             lines += ["", "Pseudo labels of each step (from the previous model, on the training "
                       "scans): " + "; ".join(

@@ -35,7 +35,7 @@ from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import pr_roc_curves, score_histograms, sweep_plot
 from real_mini.rendering.views import prediction_panels
-from real_mini.training.trainer import TrainConfig, config_differences, train
+from real_mini.training.trainer import TrainConfig, config_differences, data_differences, train
 
 
 @dataclass
@@ -69,7 +69,11 @@ PROTOCOLS = {
     # took the sequential run's mIoU_novel from 11.6 to 12.7, and lr 2e-4 left it at 5.0
     # Lovász (Cylinder3D's second loss term): M_c on a 40-scan nuScenes val split, mIoU_old
     # 38.1 vs 36.1, at 1.5x the time per epoch; the quick protocol keeps its 10 minutes
-    "full": Protocol({"train": 60, "val": 10, "test": 16}, 32, 4, 32, sweeps=SWEEPS,
+    # val 40 / test 48: with 10 / 16 scans one novel class was too few objects to compare
+    # rows (KITTI BN-updated row: test mIoU_novel 26.6, val 16.0), and the val-fitted
+    # offsets of an IL teacher chased rare classes (other_flat +1.0 from 122 val points).
+    # The train scans do not depend on these counts, so the trained models stay the same
+    "full": Protocol({"train": 60, "val": 40, "test": 48}, 32, 4, 32, sweeps=SWEEPS,
                      il_epochs=16, lovasz=1.0),
 }
 
@@ -79,7 +83,7 @@ def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
     out = Path(cfg.out)
     saved = out / "train_config.json"
     if (out / "model.pt").exists() and saved.exists():
-        diff = config_differences(json.loads(saved.read_text()), cfg)
+        diff = config_differences(json.loads(saved.read_text()), cfg) or data_differences(out, cfg)
         same = not diff
         # a run trained from an older version of its init checkpoint is stale
         init = Path(cfg.init) if cfg.init else None
@@ -89,7 +93,7 @@ def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
             return out / "model.pt"
         if not force:
             why = ("was trained from an older --init" if same else
-                   f"holds a run of another config ({'; '.join(diff)})")
+                   f"holds a run of another config or data ({'; '.join(diff)})")
             raise ConfigError(f"{out} {why}; pass --force to retrain it")
         shutil.rmtree(out)
     elif (out / "last.pt").exists():

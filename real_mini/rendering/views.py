@@ -20,21 +20,40 @@ LOOKALIKE_RGB = ((105, 105, 125), (150, 110, 70), (80, 130, 120), (150, 150, 90)
                  (120, 90, 150))
 #: RGB distance below which a class colour counts as a look-alike of the unknown pink.
 LOOKALIKE_DIST = 112.0
+#: colours for a class whose palette colour nearly repeats an earlier class's (the nuScenes
+#: devkit paints car, trailer, truck, bus and construction vehicle in five oranges)
+DISTINCT_RGB = ((148, 0, 211), (0, 128, 128), (255, 215, 0), (139, 69, 19), (128, 128, 0))
+#: RGB distance below which two class colours count as the same colour in a figure.
+TWIN_DIST = 40.0
 
 
 def figure_palette(split: Split) -> np.ndarray:
-    """The split's model palette with look-alikes of the unknown pink recoloured.
+    """The split's model palette with look-alikes of the unknown pink, and of each other,
+    recoloured.
 
     In the SemanticKITTI palette road is magenta (255, 0, 255), next to the
-    unknown's deep pink (255, 20, 147): even dimmed, students read it as unknown.
+    unknown's deep pink (255, 20, 147): even dimmed, students read it as unknown,
+    so such classes take a muted colour (``LOOKALIKE_RGB``). In the nuScenes
+    palette trailer (255, 140, 0) is car (255, 158, 0) to the eye, so a trailer
+    predicted as car looks like one predicted as trailer: a class whose colour
+    lies within ``TWIN_DIST`` of a class placed before it takes the next colour
+    of ``DISTINCT_RGB`` that is free. Classes keeping their own colour are placed
+    first (in model-id order, old before novel), the pink look-alikes after them.
     """
-    pal = split.model_palette().copy()
-    dist = np.linalg.norm(pal.astype(np.int64) - np.asarray(UNKNOWN_RGB), axis=1)
-    close = [i for i in np.flatnonzero(dist < LOOKALIKE_DIST) if i != UNKNOWN]
-    # road (the largest class) gets the slate grey; the others the remaining colours
-    close.sort(key=lambda i: split.model_classes[i] != "road")
-    for k, i in enumerate(close):
-        pal[i] = LOOKALIKE_RGB[k % len(LOOKALIKE_RGB)]
+    own = split.model_palette()
+    pal = own.copy()
+    pink = np.linalg.norm(own.astype(np.int64) - np.asarray(UNKNOWN_RGB), axis=1) < LOOKALIKE_DIST
+    ids = [i for i in range(len(own)) if i != UNKNOWN]
+    # road (the largest class) is the first look-alike, so it keeps the slate grey
+    order = [i for i in ids if not pink[i]] + sorted(
+        (i for i in ids if pink[i]), key=lambda i: split.model_classes[i] != "road")
+    placed: list[np.ndarray] = []
+    for i in order:
+        wanted = [own[i]] if not pink[i] else [np.asarray(c) for c in LOOKALIKE_RGB]
+        options = [np.asarray(c, np.int64) for c in (*wanted, *DISTINCT_RGB)]
+        free = [c for c in options if all(np.linalg.norm(c - q) >= TWIN_DIST for q in placed)]
+        pal[i] = (free or options)[0]
+        placed.append(pal[i].astype(np.int64))
     return pal
 
 

@@ -72,17 +72,25 @@ def oseg_loss(
     lambda_syn: float = 1.0,
     weight: torch.Tensor | None = None,
     soft: torch.Tensor | None = None,
+    lovasz: float = 0.0,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Eq. 8 (and Eq. 11 for IL with pseudo labels): L = L_cal + λ_syn · L_syn.
 
     Synthesized points are left out of L_cal (their target is already
-    UNKNOWN, which :func:`calibration_loss` skips).
+    UNKNOWN, which :func:`calibration_loss` skips). ``lovasz`` > 0 adds that
+    weight x Lovász-softmax over the closed-set columns (Eq. 14's prediction)
+    of the known points, the term Cylinder3D adds to its CE.
     """
     l_cal, l_ori, l_uk = calibration_loss(logits, target, lambda_cal, weight, soft)
     l_syn = synthesis_loss(logits, syn_mask)
     total = l_cal + lambda_syn * l_syn
-    parts = {"loss": total.item(), "l_ori": l_ori.item(), "l_uk": l_uk.item(),
-             "l_syn": l_syn.item()}
+    parts = {"loss": 0.0, "l_ori": l_ori.item(), "l_uk": l_uk.item(), "l_syn": l_syn.item()}
+    if lovasz > 0:
+        known = (target != IGNORE) & (target != UNKNOWN)
+        lz = lovasz_softmax(F.softmax(logits[known, 1:], 1), target[known] - 1)
+        total = total + lovasz * lz
+        parts["lovasz"] = lz.item()
+    parts["loss"] = total.item()
     return total, parts
 
 

@@ -87,7 +87,10 @@ class TrainConfig:
     synthesis: str = "plain"  # plain | ground | none
     min_points: int = 20
     class_weight_power: float = 0.5  # CE class weights = freq^-power (0: unweighted)
-    lovasz: float = 0.0  # closed / upper: weight of a Lovász-softmax term (Cylinder3D: 1)
+    # weight of a Lovász-softmax term (Cylinder3D: 1): closed / upper, and incremental, where
+    # it stays off (KITTI 18 + 1 on a 40-scan val world, 16 epochs: mIoU_novel 18.8 vs 21.7,
+    # mIoU_old 37.7 vs 36.6)
+    lovasz: float = 0.0
     augment: bool = True
     seed: int = 0
     device: str = "cpu"
@@ -156,9 +159,9 @@ class TrainConfig:
         if self.pseudo_debias and self.pseudo_calibrate:
             raise ConfigError("pseudo_debias and pseudo_calibrate both shift the teacher's "
                               "logits; choose one (--debias-pseudo or --calibrate-pseudo)")
-        if self.lovasz > 0 and self.stage not in ("closed", "upper"):
-            raise ConfigError("lovasz applies to --stage closed / upper only (the open and "
-                              "incremental losses are Eq. 8 / Eq. 11)")
+        if self.lovasz > 0 and self.stage == "open":
+            raise ConfigError("lovasz applies to --stage closed / upper / incremental only "
+                              "(the open stage's loss is Eq. 8)")
         if self.il_synthesis not in ("k_syn", "new"):
             raise ConfigError(f"il_synthesis {self.il_synthesis!r} unknown; use k_syn or new")
         if self.synthesis not in ("plain", "ground", "none"):
@@ -188,6 +191,8 @@ class TrainConfig:
         return cls(**d)
 
 
+#: where a run keeps the fingerprints of the splits it read (``LidarDataset.fingerprint``)
+DATA_FINGERPRINT = "data_fingerprint.json"
 #: fields added after runs were already saved, with the behaviour those runs had
 LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "il_synthesis": "k_syn",
                    "lovasz": 0.0, "pseudo_soft": False, "precise_bn": False,
@@ -195,8 +200,8 @@ LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "il_synthe
                    "pseudo_calibrate": False, "calibrate_il_teacher": False}
 #: fields that change where or how fast a run trains, not what it learns
 RUNTIME_FIELDS = {"resume", "threads", "device", "out"}
-#: of those new fields, the ones a stage never reads (``lovasz`` is refused outside
-#: closed / upper, so it always equals its legacy 0 there)
+#: of those new fields, the ones a stage never reads (``lovasz`` is refused in the open
+#: stage, so it always equals its legacy 0 there)
 _IL_ONLY = {"il_synthesis", "pseudo_soft", "syn_at_last_step", "pseudo_debias",
             "pseudo_calibrate", "calibrate_il_teacher"}
 UNUSED_BY_STAGE = {"closed": {"freeze_bn"} | _IL_ONLY,
@@ -222,6 +227,29 @@ def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
         ignore = ignore | {"calibrate_il_teacher"}  # read only for an IL teacher
     keys = sorted((set(old) | set(now)) - ignore)
     return [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys if old.get(k) != now.get(k)]
+
+
+def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
+    """The splits of ``cfg.data`` that changed since the run in ``run`` read them.
+
+    A run saved before fingerprints were kept has none, and nothing is reported.
+    """
+    path = Path(run) / DATA_FINGERPRINT
+    if not path.is_file():
+        return []
+    try:
+        saved = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        return [f"{path} unreadable ({e})"]
+    diff = []
+    for name, digest in saved.items():
+        try:
+            now = open_dataset(cfg.data, name).fingerprint()
+        except (ConfigError, FormatError) as e:
+            now = f"unreadable: {e}"
+        if now != digest:
+            diff.append(f"the {name} split of {cfg.data} changed")
+    return diff
 
 
 def _init_is_il_model(cfg: TrainConfig) -> bool:
@@ -337,7 +365,8 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
             with torch.no_grad():
                 old = teacher.logits_closed(teacher(points, batch, batch_size))
             soft = soft_targets(old, labels, logits.shape[1])
-        return oseg_loss(logits, labels, syn, cfg.lambda_cal, cfg.lambda_syn, weight, soft)
+        return oseg_loss(logits, labels, syn, cfg.lambda_cal, cfg.lambda_syn, weight, soft,
+                         cfg.lovasz)
     closed = model.logits_closed(out_h)
     loss, parts = closed_loss(closed, labels, weight, cfg.lovasz)  # 0 outside closed / upper
     if cfg.stage == "incremental" and cfg.method == "lwf":
@@ -559,6 +588,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs)
     cached_labels: dict[int, np.ndarray] = {}
     meta_extra: dict = {}
+    read = {"train": data}  # the splits this run learns from, fingerprinted for reuse
     given = _given_labels(cfg, data, n_scans)
     if teacher is not None:  # LwF runs it every step, REAL for its pseudo labels
         teacher.to(cfg.device)
@@ -568,6 +598,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         shift = broadcast_from_rank0(pseudo_logit_shift(teacher, cfg, split, data, n_scans),
                                      cfg.device)
         meta_extra["pseudo_logit_shift"] = None if shift is None else shift.tolist()
+        if th is not None or (shift is not None and not cfg.pseudo_debias):
+            read["val"] = open_val(cfg)[0]  # λ_th or the offsets came from it
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
             cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
                                              cfg.pseudo_threshold, cfg.device, given.get(i), th,
@@ -607,6 +639,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         start = int(payload["epoch"])
         torch.set_rng_state(payload["torch_rng"])
     log_path = out / "train_log.jsonl"
+    meta_extra["data_fingerprint"] = {k: d.fingerprint() for k, d in read.items()}
     meta = {"train_config": asdict(cfg), "num_parameters": model.num_parameters(),
             **meta_extra}
     for epoch in range(start, cfg.epochs):
@@ -658,6 +691,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         if cfg.precise_bn and cfg.stage in ("closed", "upper"):
             recompute_batchnorm_statistics(model, data, n_scans, cfg.device)
         save_checkpoint(final, model, split, cfg.stage, {**meta, "epoch": cfg.epochs})
+        write_json_atomic(out / DATA_FINGERPRINT, meta_extra["data_fingerprint"])
         write_json_atomic(out / "train_config.json", asdict(cfg))
     if world_size > 1:  # no rank returns before model.pt exists
         torch.distributed.barrier()
