@@ -43,6 +43,9 @@ def test_evaluate_writes_json_and_table(runs, tiny_world, capsys):
     assert set(metrics) == {"closed", "msp", "maxlogit", "mcdropout", "real"}
     for row in metrics.values():
         assert {"aupr", "aupr_ap", "auroc", "fpr95", "miou_old", "miou_novel", "miou"} <= set(row)
+        # the same metrics on val, at the λ_th picked there: where choices are made
+        assert row["val"]["threshold"] == row["threshold"]
+        assert {"aupr", "auroc", "miou_old"} <= set(row["val"])
     assert "| REAL |" in (out / "table1.md").read_text()
     # results are never overwritten silently
     assert main(args) == 2
@@ -177,3 +180,22 @@ def test_table1_marks_metrics_that_are_undefined_without_novel_points():
     assert "undefined" in table
     full = {"aupr": 10.0, "aupr_ap": 10.0, "auroc": 90.0, "fpr95": 20.0, "miou_old": 40.0}
     assert "undefined" not in table1_markdown({"kitti": {"real": full}})
+
+
+def test_ablation_tables_show_val_next_to_test_and_mark_missing_val():
+    from real_mini.experiments.oseg import oseg_markdown
+
+    def row(x, val=True):
+        r = {"aupr": x, "aupr_ap": x, "auroc": x, "fpr95": x, "miou_old": x, "miou_novel": x,
+             "miou": x, "threshold": 0.5}
+        return {**r, "val": {**r, "aupr": x + 1}} if val else r
+
+    variants = {"real": row(10.0), "lcal_only": row(2.0), "ground": row(20.0, val=False)}
+    result = {"world": "kitti", "variants": variants, "timings_s": {},
+              "table1": {m: row(5.0) for m in ("closed", "msp", "maxlogit", "mcdropout", "real",
+                                               "upper")}}
+    md = oseg_markdown(result)
+    assert ("| Row | L_cal | L_syn | AUPR | AUROC | mIoU_old | val AUPR | val AUROC | "
+            "val mIoU_old |") in md
+    assert "| plain (paper) | 10.0 | 10.0 | 10.0 | 11.0 | 10.0 | 10.0 |" in md
+    assert "| ground-aware | 20.0 | 20.0 | 20.0 | – | – | – |" in md

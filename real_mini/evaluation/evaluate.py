@@ -119,6 +119,11 @@ def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device
     With no unknown class left, returns 1.0 + max score (nothing is flagged)."""
     c = collect(model, val, split, method, device, max_scans, step=model.config.num_promoted,
                 desc=f"val threshold {method}")
+    return threshold_of(c, rule)
+
+
+def threshold_of(c: Collected, rule: str = "f1") -> float:
+    """λ_th from collected val scores (see :func:`pick_model_threshold`)."""
     if not (c.target == UNKNOWN).any():
         return float(c.score.max(initial=0.0)) + 1.0
     return pick_threshold(c.target == UNKNOWN, c.score, rule)
@@ -156,14 +161,23 @@ def evaluate_method(
     model: RealNet, val: LidarDataset | None, test: LidarDataset, split: Split, method: str,
     device: str = "cpu", max_scans: int | None = None,
 ) -> tuple[dict, Collected]:
-    """One Tab. 1 row on ``test``, λ_th picked on ``val`` (best F1), and the test scores."""
-    threshold = None
-    if val is not None and method not in ("closed", "upper"):
-        threshold = pick_model_threshold(model, val, split, device, method=method,
-                                         max_scans=max_scans)
+    """One Tab. 1 row on ``test``, λ_th picked on ``val`` (best F1), and the test scores.
+
+    The row's ``"val"`` holds the same metrics on the val split (at the same λ_th),
+    where design choices between variants are made without looking at test.
+    """
+    threshold, cv = None, None
+    if val is not None:
+        cv = collect(model, val, split, method, device, max_scans, desc=f"val {method}",
+                     step=model.config.num_promoted)
+        if method not in ("closed", "upper"):
+            threshold = threshold_of(cv)
     ct = collect(model, test, split, method, device, max_scans, desc=f"test {method}",
                  step=model.config.num_promoted)
-    return oseg_metrics(ct, split, method, threshold), ct
+    row = oseg_metrics(ct, split, method, threshold)
+    if cv is not None:
+        row["val"] = oseg_metrics(cv, split, method, threshold)
+    return row, ct
 
 
 def table1_markdown(results: dict[str, dict[str, dict]]) -> str:

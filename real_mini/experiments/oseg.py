@@ -244,6 +244,18 @@ def render_comparison(m_c, m_o, test: LidarDataset, split: Split, rows: dict, pa
     return save_png(fig, path)
 
 
+_METRIC_HEAD = "AUPR | AUROC | mIoU_old | val AUPR | val AUROC | val mIoU_old |"
+_METRIC_RULE = "---|---|---|---|---|---|"
+
+
+def _metric_cells(r: dict) -> str:
+    """Test AUPR / AUROC / mIoU_old, then val's (– for a run evaluated before val rows)."""
+    v = r.get("val", {})
+    cells = [r[k] for k in ("aupr", "auroc", "miou_old")]
+    cells += [v.get(k) for k in ("aupr", "auroc", "miou_old")]
+    return " | ".join("–" if c is None else f"{c:.1f}" for c in cells) + " |"
+
+
 def oseg_markdown(result: dict) -> str:
     world, rows, variants = result["world"], result["table1"], result["variants"]
     lines = [f"### Tab. 1: open-set semantic segmentation, {world} world (test split)", "",
@@ -253,28 +265,24 @@ def oseg_markdown(result: dict) -> str:
              "has no unknown score (0, as in the paper).", ""]
     if "lcal_only" in variants:
         lines += [f"### Tab. 2: ablation of L_cal and L_syn, {world} world", "",
-                  "| Row | L_cal | L_syn | AUPR | AUROC | mIoU_old |", "|---|---|---|---|---|---|"]
+                  "| Row | L_cal | L_syn | " + _METRIC_HEAD, "|---|---|---|" + _METRIC_RULE]
         for i, (name, a, b) in enumerate((("closed", "✗", "✗"), ("lcal_only", "✓", "✗"),
                                           ("real", "✓", "✓")), 1):
             r = rows["closed"] if name == "closed" else variants[name]
-            lines.append(f"| {i} | {a} | {b} | {r['aupr']:.1f} | {r['auroc']:.1f} | "
-                         f"{r['miou_old']:.1f} |")
+            lines.append(f"| {i} | {a} | {b} | {_metric_cells(r)}")
         lines += ["", f"### Synthesis: plain rescale (paper) vs ground-aware, {world} world", "",
-                  "| Synthesis | AUPR | AUROC | mIoU_old |", "|---|---|---|---|"]
+                  "| Synthesis | " + _METRIC_HEAD, "|---|" + _METRIC_RULE]
         for name, label in (("real", "plain (paper)"), ("ground", "ground-aware")):
-            r = variants[name]
-            lines.append(f"| {label} | {r['aupr']:.1f} | {r['auroc']:.1f} | {r['miou_old']:.1f} |")
+            lines.append(f"| {label} | {_metric_cells(variants[name])}")
         lines.append("")
     sweep_keys = sorted({k.split("=")[0] for k in variants if "=" in k})
     if sweep_keys:
         lines += [f"### Fig. 5: sweeps, {world} world", "",
-                  "| Parameter | Value | AUPR | AUROC | mIoU_old |", "|---|---|---|---|---|"]
+                  "| Parameter | Value | " + _METRIC_HEAD, "|---|---|" + _METRIC_RULE]
         for p in sweep_keys:
             for k in sorted((k for k in variants if k.startswith(p + "=")),
                             key=lambda k: float(k.split("=")[1])):
-                r = variants[k]
-                lines.append(f"| {p} | {k.split('=')[1]} | {r['aupr']:.1f} | {r['auroc']:.1f} | "
-                             f"{r['miou_old']:.1f} |")
+                lines.append(f"| {p} | {k.split('=')[1]} | {_metric_cells(variants[k])}")
         lines.append("")
     t = result["timings_s"]
     lines.append("Time (s): " + ", ".join(f"{k} {v}" for k, v in t.items()))
