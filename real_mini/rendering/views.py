@@ -23,8 +23,10 @@ LOOKALIKE_DIST = 112.0
 #: colours for a class whose palette colour nearly repeats an earlier class's (the nuScenes
 #: devkit paints car, trailer, truck, bus and construction vehicle in five oranges)
 DISTINCT_RGB = ((148, 0, 211), (0, 128, 128), (255, 215, 0), (139, 69, 19), (128, 128, 0))
-#: RGB distance below which two class colours count as the same colour in a figure.
-TWIN_DIST = 40.0
+#: RGB distance below which two class colours count as the same colour in a figure; the
+#: figures blend known classes halfway to grey, which halves every distance (at 40, a muted
+#: bicycle and a muted truck ended 22 apart, the same khaki to the eye)
+TWIN_DIST = 50.0
 
 
 def figure_palette(split: Split) -> np.ndarray:
