@@ -22,11 +22,13 @@ LOOKALIKE_RGB = ((105, 105, 125), (150, 110, 70), (80, 130, 120), (150, 150, 90)
 LOOKALIKE_DIST = 112.0
 #: colours for a class whose palette colour nearly repeats an earlier class's (the nuScenes
 #: devkit paints car, trailer, truck, bus and construction vehicle in five oranges)
-DISTINCT_RGB = ((148, 0, 211), (0, 128, 128), (255, 215, 0), (139, 69, 19), (128, 128, 0))
+DISTINCT_RGB = ((0, 128, 128), (148, 0, 211), (255, 215, 0), (139, 69, 19), (128, 128, 0),
+                (0, 90, 255), (128, 0, 0), (70, 70, 70))
 #: RGB distance below which two class colours count as the same colour in a figure; the
 #: figures blend known classes halfway to grey, which halves every distance (at 40, a muted
-#: bicycle and a muted truck ended 22 apart, the same khaki to the eye)
-TWIN_DIST = 50.0
+#: bicycle and a muted truck ended 22 apart, the same khaki to the eye; at 50 the KITTI
+#: traffic-sign took a violet next to truck's purple)
+TWIN_DIST = 60.0
 
 
 def figure_palette(split: Split) -> np.ndarray:

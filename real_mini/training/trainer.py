@@ -159,9 +159,6 @@ class TrainConfig:
         if self.pseudo_debias and self.pseudo_calibrate:
             raise ConfigError("pseudo_debias and pseudo_calibrate both shift the teacher's "
                               "logits; choose one (--debias-pseudo or --calibrate-pseudo)")
-        if self.lovasz > 0 and self.stage == "open":
-            raise ConfigError("lovasz applies to --stage closed / upper / incremental only "
-                              "(the open stage's loss is Eq. 8)")
         if self.il_synthesis not in ("k_syn", "new"):
             raise ConfigError(f"il_synthesis {self.il_synthesis!r} unknown; use k_syn or new")
         if self.synthesis not in ("plain", "ground", "none"):
