@@ -161,11 +161,9 @@ def test_runs_saved_before_a_field_existed_compare_with_their_old_behaviour(tiny
     assert config_differences(saved, opened) == ["freeze_bn: False -> True"]
 
 
-def test_lovasz_is_refused_where_the_stage_loss_has_no_place_for_it():
+def test_lovasz_weight_must_not_be_negative():
     from real_mini.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="closed / upper / incremental only"):
-        TrainConfig(stage="open", data="d", out="o", init="m", lovasz=1.0)
     with pytest.raises(ConfigError, match=">= 0"):
         TrainConfig(stage="closed", data="d", out="o", lovasz=-1.0)
 

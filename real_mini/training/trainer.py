@@ -4,7 +4,7 @@ Each stage is one function of a :class:`TrainConfig`, the same object the CLI
 builds from its flags (``real-mini train --stage closed|open|upper ...``):
 
 * ``closed``: cross-entropy on the old classes, novel labels void (Sec. 5.1),
-  optionally + a Lovász-softmax term (``lovasz``, as Cylinder3D);
+  optionally + a Lovász-softmax term (``lovasz``, as Cylinder3D; any stage takes it);
 * ``open``: M_c -> M_o. The closed-set weights are loaded, r redundancy
   classifiers are added (random init) and the whole network is fine-tuned with
   L = L_cal + λ_syn L_syn (Eq. 8) on scans with synthesized unknowns (Sec. 4.2),
@@ -87,9 +87,9 @@ class TrainConfig:
     synthesis: str = "plain"  # plain | ground | none
     min_points: int = 20
     class_weight_power: float = 0.5  # CE class weights = freq^-power (0: unweighted)
-    # weight of a Lovász-softmax term (Cylinder3D: 1): closed / upper, and incremental, where
-    # it stays off (KITTI 18 + 1 on a 40-scan val world, 16 epochs: mIoU_novel 18.8 vs 21.7,
-    # mIoU_old 37.7 vs 36.6)
+    # weight of a Lovász-softmax term (Cylinder3D: 1), added to the stage's loss. The full
+    # protocol trains M_c and the upper bound with it; in open / incremental it is off by
+    # default (KITTI, val: see docs/decisions.md, "Lovász in the fine-tuning stages")
     lovasz: float = 0.0
     augment: bool = True
     seed: int = 0
@@ -197,8 +197,7 @@ LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "il_synthe
                    "pseudo_calibrate": False, "calibrate_il_teacher": False}
 #: fields that change where or how fast a run trains, not what it learns
 RUNTIME_FIELDS = {"resume", "threads", "device", "out"}
-#: of those new fields, the ones a stage never reads (``lovasz`` is refused in the open
-#: stage, so it always equals its legacy 0 there)
+#: of those new fields, the ones a stage never reads
 _IL_ONLY = {"il_synthesis", "pseudo_soft", "syn_at_last_step", "pseudo_debias",
             "pseudo_calibrate", "calibrate_il_teacher"}
 UNUSED_BY_STAGE = {"closed": {"freeze_bn"} | _IL_ONLY,
@@ -365,7 +364,7 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
         return oseg_loss(logits, labels, syn, cfg.lambda_cal, cfg.lambda_syn, weight, soft,
                          cfg.lovasz)
     closed = model.logits_closed(out_h)
-    loss, parts = closed_loss(closed, labels, weight, cfg.lovasz)  # 0 outside closed / upper
+    loss, parts = closed_loss(closed, labels, weight, cfg.lovasz)
     if cfg.stage == "incremental" and cfg.method == "lwf":
         with torch.no_grad():
             old = teacher.logits_closed(teacher(points, batch, batch_size))
