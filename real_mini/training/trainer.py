@@ -237,6 +237,8 @@ def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
         saved = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         return [f"{path} unreadable ({e})"]
+    if not isinstance(saved, dict):
+        return [f"{path} is not a JSON object of split fingerprints"]
     diff = []
     for name, digest in saved.items():
         try:
