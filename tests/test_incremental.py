@@ -181,6 +181,13 @@ def test_calibration_without_a_val_split_is_refused_or_skipped(nus, monkeypatch,
     cfg = dataclasses.replace(cfg, pseudo_calibrate=True)
     with pytest.raises(ConfigError, match="no split 'val'"):
         trainer.pseudo_logit_shift(teacher, cfg, NUSCENES_SPLIT, data, 2)
+    # a step that would have calibrated records that it could not: a val split that
+    # appears later makes it stale (data_differences compares None with its fingerprint)
+    s2 = _small(root, tmp_path / "s2", "incremental", init=str(tmp_path / "s1" / "model.pt"),
+                step=2)
+    saved = json.loads((s2.parent / trainer.DATA_FINGERPRINT).read_text())
+    assert saved["val"] is None and saved["train"] == data.fingerprint()
+    assert trainer.data_differences(s2.parent, cfg) == [f"the val split of {root} changed"]
 
 
 def _small(world, out, stage, **kw):
@@ -504,3 +511,13 @@ def test_reused_runs_must_come_from_the_same_data(nus, tmp_path):
                    progress=False, force=True)
     with pytest.raises(ConfigError, match="train split .* changed"):
         train_or_reuse(cfg("s1", m_o, 1))
+    # a run saved before fingerprints existed: reused unless it read val
+    for run in (s1, s2):
+        (run.parent / trainer.DATA_FINGERPRINT).unlink()
+    assert trainer.data_differences(s1.parent, cfg("s1", m_o, 1)) == []
+    assert "before runs kept data fingerprints" in trainer.data_differences(s2.parent,
+                                                                          cfg("s2", s1, 2))[0]
+    # a run killed and resumed on other data would mix two data sets: refused
+    (s2.parent / "model.pt").unlink()
+    with pytest.raises(ConfigError, match="data splits it read"):
+        train(dataclasses.replace(cfg("s2", s1, 2), resume=True))

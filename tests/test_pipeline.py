@@ -46,6 +46,8 @@ def test_evaluate_writes_json_and_table(runs, tiny_world, capsys):
         # the same metrics on val, at the λ_th picked there: where choices are made
         assert row["val"]["threshold"] == row["threshold"]
         assert {"aupr", "auroc", "miou_old"} <= set(row["val"])
+    # scored on the val scans, not a copy of the test row
+    assert any(r["val"]["miou_old"] != r["miou_old"] for r in metrics.values())
     assert "| REAL |" in (out / "table1.md").read_text()
     # results are never overwritten silently
     assert main(args) == 2
@@ -186,14 +188,16 @@ def test_ablation_tables_show_val_next_to_test_and_mark_missing_val():
     def row(x, val=True):
         r = {"aupr": x, "aupr_ap": x, "auroc": x, "fpr95": x, "miou_old": x, "miou_novel": x,
              "miou": x, "threshold": 0.5}
-        return {**r, "val": {**r, "aupr": x + 1}} if val else r
+        return {**r, "val": {**r, "aupr": x + 1, "auroc": x + 2, "miou_old": x + 3}} if val else r
 
-    variants = {"real": row(10.0), "lcal_only": row(2.0), "ground": row(20.0, val=False)}
+    variants = {"real": row(10.0), "lcal_only": row(2.0), "ground": row(20.0, val=False),
+                "lambda_cal=0.5": row(30.0)}
     result = {"world": "kitti", "variants": variants, "timings_s": {},
               "table1": {m: row(5.0) for m in ("closed", "msp", "maxlogit", "mcdropout", "real",
                                                "upper")}}
     md = oseg_markdown(result)
     assert ("| Row | L_cal | L_syn | AUPR | AUROC | mIoU_old | val AUPR | val AUROC | "
             "val mIoU_old |") in md
-    assert "| plain (paper) | 10.0 | 10.0 | 10.0 | 11.0 | 10.0 | 10.0 |" in md
+    assert "| plain (paper) | 10.0 | 10.0 | 10.0 | 11.0 | 12.0 | 13.0 |" in md
     assert "| ground-aware | 20.0 | 20.0 | 20.0 | – | – | – |" in md
+    assert "| lambda_cal | 0.5 | 30.0 | 30.0 | 30.0 | 31.0 | 32.0 | 33.0 |" in md

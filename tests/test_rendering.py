@@ -246,15 +246,18 @@ def test_panels_and_atomic_save(tmp_path) -> None:
 @pytest.mark.parametrize("world", ["kitti", "nuscenes"])
 def test_figure_palette_keeps_pink_for_unknown_and_every_class_apart(world):
     from real_mini.data.taxonomy import UNKNOWN, UNKNOWN_RGB, get_split
-    from real_mini.rendering.views import LOOKALIKE_DIST, TWIN_DIST, figure_palette
+    from real_mini.rendering.views import figure_palette
 
     split = get_split(world)
-    pal = figure_palette(split).astype(np.int64)
+    raw = figure_palette(split)
+    assert raw.dtype == np.uint8 and raw.shape == split.model_palette().shape
+    pal = raw.astype(np.int64)
     assert tuple(pal[UNKNOWN]) == UNKNOWN_RGB
     known = np.delete(pal, UNKNOWN, axis=0)
-    assert (np.linalg.norm(known - np.asarray(UNKNOWN_RGB), axis=1) >= LOOKALIKE_DIST).all()
+    # the limits of the docs (decisions.md, Figures), not the module's constants
+    assert (np.linalg.norm(known - np.asarray(UNKNOWN_RGB), axis=1) >= 112).all()
     gaps = np.linalg.norm(known[:, None] - known[None], axis=2)[np.triu_indices(len(known), 1)]
-    assert gaps.min() >= TWIN_DIST
+    assert gaps.min() >= 60
     # a class that is neither pinkish nor a twin keeps its data set's colour
     own = split.model_palette().astype(np.int64)
     car = split.model_classes.index("car")

@@ -4,6 +4,7 @@ unknown points in pink, known classes slightly dimmed so the pink stands out."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -37,12 +38,14 @@ def figure_palette(split: Split) -> np.ndarray:
 
     In the SemanticKITTI palette road is magenta (255, 0, 255), next to the
     unknown's deep pink (255, 20, 147): even dimmed, students read it as unknown,
-    so such classes take a muted colour (``LOOKALIKE_RGB``). In the nuScenes
-    palette trailer (255, 140, 0) is car (255, 158, 0) to the eye, so a trailer
-    predicted as car looks like one predicted as trailer: a class whose colour
-    lies within ``TWIN_DIST`` of a class placed before it takes the next colour
-    of ``DISTINCT_RGB`` that is free. Classes keeping their own colour are placed
-    first (in model-id order, old before novel), the pink look-alikes after them.
+    so such classes take the first free colour of ``LOOKALIKE_RGB`` (muted), then
+    of ``DISTINCT_RGB``. In the nuScenes palette trailer (255, 140, 0) is car
+    (255, 158, 0) to the eye, so a trailer predicted as car looks like one
+    predicted as trailer: a class whose colour lies within ``TWIN_DIST`` of a
+    class placed before it takes the first free colour of ``DISTINCT_RGB``.
+    "Free" means at least ``TWIN_DIST`` from every colour placed and
+    ``LOOKALIKE_DIST`` from the pink. The classes that are not pink look-alikes
+    are placed first (in model-id order, old before novel), the look-alikes last.
     """
     own = split.model_palette()
     pal = own.copy()
@@ -55,7 +58,12 @@ def figure_palette(split: Split) -> np.ndarray:
     for i in order:
         wanted = [own[i]] if not pink[i] else [np.asarray(c) for c in LOOKALIKE_RGB]
         options = [np.asarray(c, np.int64) for c in (*wanted, *DISTINCT_RGB)]
-        free = [c for c in options if all(np.linalg.norm(c - q) >= TWIN_DIST for q in placed)]
+        free = [c for c in options
+                if all(np.linalg.norm(c - q) >= TWIN_DIST for q in placed)
+                and np.linalg.norm(c - np.asarray(UNKNOWN_RGB)) >= LOOKALIKE_DIST]
+        if not free:  # a taxonomy with more classes than free colours: say so, go on
+            warnings.warn(f"figure_palette: no free colour left for class "
+                          f"{split.model_classes[i]!r}; it repeats a nearby one", stacklevel=2)
         pal[i] = (free or options)[0]
         placed.append(pal[i].astype(np.int64))
     return pal

@@ -225,14 +225,33 @@ def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
     return [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys if old.get(k) != now.get(k)]
 
 
+def _wants_val(cfg: TrainConfig, known: int) -> bool:
+    """Whether an IL run of ``cfg`` from a teacher that knows ``known`` novel classes reads
+    the val split (λ_th of the unknown filter, or the offsets of a calibrated teacher)."""
+    if cfg.stage != "incremental" or cfg.method != "real":
+        return False
+    calibrate = cfg.pseudo_calibrate or (cfg.calibrate_il_teacher and known > 0
+                                         and not cfg.pseudo_soft)
+    return cfg.pseudo_unknown_filter or (calibrate and not cfg.pseudo_debias)
+
+
 def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
     """The splits of ``cfg.data`` that changed since the run in ``run`` read them.
 
-    A run saved before fingerprints were kept has none, and nothing is reported.
+    A run saved before fingerprints were kept has none: it is reused as before,
+    unless it read the val split (its checkpoint holds a λ_th or fitted offsets),
+    whose state then cannot be checked.
     """
     path = Path(run) / DATA_FINGERPRINT
     if not path.is_file():
-        return []
+        try:
+            payload = read_checkpoint(Path(run) / "model.pt")
+        except CheckpointError as e:
+            return [f"{run}/model.pt unreadable ({e})"]
+        debias = payload.get("train_config", {}).get("pseudo_debias", False)
+        read_val = payload.get("teacher_threshold") is not None or (
+            payload.get("pseudo_logit_shift") is not None and not debias)
+        return ["it read the val split before runs kept data fingerprints"] if read_val else []
     try:
         saved = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
@@ -243,8 +262,8 @@ def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
     for name, digest in saved.items():
         try:
             now = open_dataset(cfg.data, name).fingerprint()
-        except (ConfigError, FormatError) as e:
-            now = f"unreadable: {e}"
+        except (ConfigError, FormatError):
+            now = None  # the split is gone, or was never there (then digest is None too)
         if now != digest:
             diff.append(f"the {name} split of {cfg.data} changed")
     return diff
@@ -372,7 +391,8 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
             old = teacher.logits_closed(teacher(points, batch, batch_size))
         kd = lwf_loss(closed[:, : old.shape[1]], old, cfg.lwf_temperature)
         loss = loss + cfg.lwf_weight * kd
-        parts = {"loss": loss.item(), "ce": parts["loss"], "kd": kd.item()}
+        parts = {**parts, "loss": loss.item(), "ce": parts.get("ce", parts["loss"]),
+                 "kd": kd.item()}
     return loss, parts
 
 
@@ -586,7 +606,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs)
     cached_labels: dict[int, np.ndarray] = {}
     meta_extra: dict = {}
-    read = {"train": data}  # the splits this run learns from, fingerprinted for reuse
+    # the splits this run learns from, fingerprinted for reuse (None: wanted but unreadable)
+    fingerprints: dict[str, str | None] = {"train": data.fingerprint()}
     given = _given_labels(cfg, data, n_scans)
     if teacher is not None:  # LwF runs it every step, REAL for its pseudo labels
         teacher.to(cfg.device)
@@ -597,7 +618,10 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
                                      cfg.device)
         meta_extra["pseudo_logit_shift"] = None if shift is None else shift.tolist()
         if th is not None or (shift is not None and not cfg.pseudo_debias):
-            read["val"] = open_val(cfg)[0]  # λ_th or the offsets came from it
+            val, _ = open_val(cfg)  # λ_th or the offsets came from it
+            fingerprints["val"] = None if val is None else val.fingerprint()
+        elif _wants_val(cfg, known):  # it would have read val: a later val must retrain it
+            fingerprints["val"] = None
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
             cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
                                              cfg.pseudo_threshold, cfg.device, given.get(i), th,
@@ -628,6 +652,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     if cfg.resume and last.exists():
         payload = read_checkpoint(last)
         diff = config_differences(payload.get("train_config", {}), cfg)
+        if payload.get("data_fingerprint", fingerprints) != fingerprints:
+            diff.append(f"the data splits it read ({', '.join(sorted(fingerprints))}) changed")
         if diff:  # a resumed schedule or BN mode would silently change half-way
             raise ConfigError(f"{last} was started with another config ({'; '.join(diff)}); "
                               "resume it with the same settings, or choose another --out")
@@ -637,7 +663,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         start = int(payload["epoch"])
         torch.set_rng_state(payload["torch_rng"])
     log_path = out / "train_log.jsonl"
-    meta_extra["data_fingerprint"] = {k: d.fingerprint() for k, d in read.items()}
+    meta_extra["data_fingerprint"] = fingerprints
     meta = {"train_config": asdict(cfg), "num_parameters": model.num_parameters(),
             **meta_extra}
     for epoch in range(start, cfg.epochs):
