@@ -56,7 +56,7 @@ def figure_palette(split: Split) -> np.ndarray:
         (i for i in ids if pink[i]), key=lambda i: split.model_classes[i] != "road")
     placed: list[np.ndarray] = []
     for i in order:
-        wanted = [own[i]] if not pink[i] else [np.asarray(c) for c in LOOKALIKE_RGB]
+        wanted = [own[i]] if not pink[i] else list(LOOKALIKE_RGB)
         options = [np.asarray(c, np.int64) for c in (*wanted, *DISTINCT_RGB)]
         free = [c for c in options
                 if all(np.linalg.norm(c - q) >= TWIN_DIST for q in placed)

@@ -225,14 +225,19 @@ def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
     return [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys if old.get(k) != now.get(k)]
 
 
+def _calibrates(cfg: TrainConfig, known: int) -> bool:
+    """Whether the pseudo labels of a teacher that knows ``known`` novel classes get
+    val-fitted offsets (unless ``pseudo_debias`` shifts them instead)."""
+    return cfg.pseudo_calibrate or (cfg.calibrate_il_teacher and known > 0
+                                    and not cfg.pseudo_soft)
+
+
 def _wants_val(cfg: TrainConfig, known: int) -> bool:
     """Whether an IL run of ``cfg`` from a teacher that knows ``known`` novel classes reads
     the val split (λ_th of the unknown filter, or the offsets of a calibrated teacher)."""
     if cfg.stage != "incremental" or cfg.method != "real":
         return False
-    calibrate = cfg.pseudo_calibrate or (cfg.calibrate_il_teacher and known > 0
-                                         and not cfg.pseudo_soft)
-    return cfg.pseudo_unknown_filter or (calibrate and not cfg.pseudo_debias)
+    return cfg.pseudo_unknown_filter or (_calibrates(cfg, known) and not cfg.pseudo_debias)
 
 
 def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
@@ -451,9 +456,7 @@ def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split, data: L
             return None
         k = split.num_old + teacher.config.num_promoted
         return debiased_logits(torch.zeros(1, k), w)[0]
-    il_teacher = teacher.config.num_promoted > 0  # M_o has promoted no RC yet
-    if not (cfg.pseudo_calibrate or (cfg.calibrate_il_teacher and il_teacher
-                                     and not cfg.pseudo_soft)):
+    if not _calibrates(cfg, teacher.config.num_promoted):  # M_o has promoted no RC yet
         return None
     val, why = open_val(cfg)
     if val is None:
@@ -617,11 +620,9 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         shift = broadcast_from_rank0(pseudo_logit_shift(teacher, cfg, split, data, n_scans),
                                      cfg.device)
         meta_extra["pseudo_logit_shift"] = None if shift is None else shift.tolist()
-        if th is not None or (shift is not None and not cfg.pseudo_debias):
-            val, _ = open_val(cfg)  # λ_th or the offsets came from it
+        if _wants_val(cfg, known):  # None: unreadable, so a val split added later retrains it
+            val, _ = open_val(cfg)
             fingerprints["val"] = None if val is None else val.fingerprint()
-        elif _wants_val(cfg, known):  # it would have read val: a later val must retrain it
-            fingerprints["val"] = None
         for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
             cached_labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
                                              cfg.pseudo_threshold, cfg.device, given.get(i), th,
