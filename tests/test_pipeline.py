@@ -201,3 +201,34 @@ def test_ablation_tables_show_val_next_to_test_and_mark_missing_val():
     assert "| plain (paper) | 10.0 | 10.0 | 10.0 | 11.0 | 12.0 | 13.0 |" in md
     assert "| ground-aware | 20.0 | 20.0 | 20.0 | – | – | – |" in md
     assert "| lambda_cal | 0.5 | 30.0 | 30.0 | 30.0 | 31.0 | 32.0 | 33.0 |" in md
+
+
+def test_every_stage_of_a_protocol_trains_with_its_lovasz_weight(tiny_world, tmp_path,
+                                                                  monkeypatch):
+    """One closed-set loss per protocol: M_o and M_i are fine-tuned with the Lovász term
+    M_c learned with (without it, 4 epochs undid M_c's small classes)."""
+    from real_mini.experiments import incremental, oseg
+
+    class Stop(Exception):
+        pass
+
+    seen: list[TrainConfig] = []
+
+    def record(cfg, force=False):
+        seen.append(cfg)
+        if cfg.stage in ("open", "incremental"):
+            raise Stop  # the first fine-tuning run is all this test needs
+        return tmp_path / cfg.stage / "model.pt"
+
+    proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, lovasz=0.5)
+    monkeypatch.setitem(oseg.PROTOCOLS, "probe", proto)
+    monkeypatch.setattr(oseg, "train_or_reuse", record)
+    monkeypatch.setattr(incremental, "train_or_reuse", record)
+    with pytest.raises(Stop):
+        oseg.run_oseg("kitti", tmp_path, mode="probe", data=str(tiny_world), log=lambda *a: 0)
+    ck = {"closed": "c.pt", "upper": "u.pt", "open-real": "o.pt"}
+    with pytest.raises(Stop):
+        incremental.run_il({"world": "kitti", "data": str(tiny_world), "checkpoints": ck},
+                           tmp_path, mode="probe")
+    assert [c.stage for c in seen] == ["closed", "upper", "open", "incremental"]
+    assert all(c.lovasz == 0.5 for c in seen)

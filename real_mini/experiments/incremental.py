@@ -63,7 +63,8 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
     def cfg(name: str, init: str, step: int, **kw) -> TrainConfig:
         return TrainConfig(stage="incremental", data=str(root), out=str(runs / name),
                            world=world, init=init, step=step, epochs=proto.il_epochs,
-                           batch_size=proto.batch_size, seed=proto.seed, device=device, **kw)
+                           batch_size=proto.batch_size, seed=proto.seed, device=device,
+                           lovasz=proto.lovasz, **kw)
 
     # all novel classes at once (Tab. 3 with n = 1, Tab. 4 with n = 4)
     paths = {"closed": ck["closed"], "upper": ck["upper"]}

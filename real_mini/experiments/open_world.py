@@ -79,7 +79,7 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
         cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / f"loop-{k}"),
                           world=world, init=init, step=k, epochs=proto.il_epochs,
                           batch_size=proto.batch_size, seed=proto.seed, device=device,
-                          novel_labels=str(label_file))
+                          lovasz=proto.lovasz, novel_labels=str(label_file))
         init = str(train_or_reuse(cfg, force))
         model, _ = load_checkpoint(init, split=split)
         stats["test"] = il_metrics(model, test, split, len(split.novel), device)

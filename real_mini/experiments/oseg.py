@@ -49,7 +49,9 @@ class Protocol:
     sweeps: dict[str, list[float]] = field(default_factory=dict)  # Fig. 5: KITTI world only
     ablations: bool = True
     il_epochs: int = 4
-    lovasz: float = 0.0  # closed / upper: weight of the Lovász-softmax term
+    # weight of the Lovász-softmax term in every stage: fine-tuning M_c without the loss
+    # it learned with undid its small classes (docs/decisions.md, "Lovász in fine-tuning")
+    lovasz: float = 0.0
     batch_size: int = 1
     seed: int = 0
 
@@ -132,15 +134,13 @@ def run_oseg(
     def cfg(name: str, stage: str, epochs: int, **kw) -> TrainConfig:
         return TrainConfig(stage=stage, data=str(root), out=str(runs / name), world=world,
                            epochs=epochs, batch_size=proto.batch_size, seed=proto.seed,
-                           device=device, **kw)
+                           device=device, lovasz=proto.lovasz, **kw)
 
     t0 = time.time()
-    closed = train_or_reuse(cfg("closed", "closed", proto.closed_epochs, lovasz=proto.lovasz),
-                            force)
+    closed = train_or_reuse(cfg("closed", "closed", proto.closed_epochs), force)
     timings["train closed"] = time.time() - t0
     t0 = time.time()
-    upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs, lovasz=proto.lovasz),
-                           force)
+    upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs), force)
     timings["train upper"] = time.time() - t0
     r_default = num_redundant_for(split)
     sweeps = proto.sweeps if world == "kitti" else {}
