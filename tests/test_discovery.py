@@ -51,3 +51,4 @@ def test_label_files_round_trip(tmp_path):
     labels = {"00/000001": np.array([1, -1, 3])}
     back = load_labels(save_labels(tmp_path / "l.npz", labels))
     np.testing.assert_array_equal(back["00/000001"], labels["00/000001"])
+

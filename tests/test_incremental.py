@@ -521,3 +521,32 @@ def test_reused_runs_must_come_from_the_same_data(nus, tmp_path):
     (s2.parent / "model.pt").unlink()
     with pytest.raises(ConfigError, match="data splits it read"):
         train(dataclasses.replace(cfg("s2", s1, 2), resume=True))
+
+
+def test_runs_on_discovered_labels_are_reused_only_with_the_same_labels(nus, tmp_path):
+    """The loop rewrites its label file every round; a run trained on other labels
+    must not pass for the new one (the file's bytes change with its write time)."""
+    from real_mini.evaluation.discovery import save_labels
+    from real_mini.experiments.oseg import train_or_reuse
+
+    root, _, m_o = nus
+    train_set = open_dataset(root, "train")
+    labels = {name: np.full(len(train_set[i]), IGNORE) for i, name in
+              enumerate(train_set.names())}
+    first = next(iter(labels))
+    labels[first][:50] = 1 + NUSCENES_SPLIT.num_old  # the class of step 1
+    path = save_labels(tmp_path / "labels.npz", labels)
+    cfg = TrainConfig(stage="incremental", data=str(root), out=str(tmp_path / "il"),
+                      world="nuscenes", epochs=1, max_scans=2, model=SMALL, init=str(m_o),
+                      step=1, novel_labels=str(path))
+    run = train_or_reuse(cfg)
+    stamp = run.stat().st_mtime_ns
+    save_labels(path, labels)  # rewritten, the same labels: reused
+    assert train_or_reuse(cfg) == run and run.stat().st_mtime_ns == stamp
+    labels[first][50:60] = 1 + NUSCENES_SPLIT.num_old
+    save_labels(path, labels)
+    with pytest.raises(ConfigError, match="novel labels of .* changed"):
+        train_or_reuse(cfg)
+    assert run.exists()  # refused, not deleted
+    (run.parent / trainer.DATA_FINGERPRINT).unlink()  # a run saved before labels had one
+    assert "no fingerprint of its novel labels" in trainer.data_differences(run.parent, cfg)[0]

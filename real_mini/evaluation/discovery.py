@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -117,10 +118,23 @@ def save_labels(path: str | Path, labels: dict[str, np.ndarray]) -> Path:
 
 
 def load_labels(path: str | Path) -> dict[str, np.ndarray]:
+    import zipfile
+
     from real_mini.errors import FormatError
 
     try:
         with np.load(path, allow_pickle=False) as z:
             return {k.replace("__", "/"): z[k].astype(np.int64) for k in z.files}
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise FormatError(f"{path}: not a real-mini label file ({e})") from e
+
+
+def labels_fingerprint(path: str | Path) -> str:
+    """A digest of the labels a :func:`save_labels` file holds, for the reuse check of
+    the runs trained on it: of the labels, not of the file, whose zip entries carry
+    the time they were written."""
+    h = hashlib.sha256()
+    for name, labels in sorted(load_labels(path).items()):
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(labels, dtype=np.int64).tobytes())
+    return h.hexdigest()

@@ -190,6 +190,8 @@ class TrainConfig:
 
 #: where a run keeps the fingerprints of the splits it read (``LidarDataset.fingerprint``)
 DATA_FINGERPRINT = "data_fingerprint.json"
+#: its key for the digest of the ``novel_labels`` file an IL step learned from
+NOVEL_LABELS = "novel_labels"
 #: fields added after runs were already saved, with the behaviour those runs had
 LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "il_synthesis": "k_syn",
                    "lovasz": 0.0, "pseudo_soft": False, "precise_bn": False,
@@ -241,11 +243,12 @@ def _wants_val(cfg: TrainConfig, known: int) -> bool:
 
 
 def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
-    """The splits of ``cfg.data`` that changed since the run in ``run`` read them.
+    """The splits of ``cfg.data`` (and the ``novel_labels`` file) that changed since the
+    run in ``run`` read them.
 
     A run saved before fingerprints were kept has none: it is reused as before,
-    unless it read the val split (its checkpoint holds a λ_th or fitted offsets),
-    whose state then cannot be checked.
+    unless it read the val split (its checkpoint holds a λ_th or fitted offsets)
+    or a ``novel_labels`` file, whose state then cannot be checked.
     """
     path = Path(run) / DATA_FINGERPRINT
     if not path.is_file():
@@ -256,6 +259,8 @@ def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
         debias = payload.get("train_config", {}).get("pseudo_debias", False)
         read_val = payload.get("teacher_threshold") is not None or (
             payload.get("pseudo_logit_shift") is not None and not debias)
+        if cfg.novel_labels:
+            return [f"it kept no fingerprint of its novel labels ({cfg.novel_labels})"]
         return ["it read the val split before runs kept data fingerprints"] if read_val else []
     try:
         saved = json.loads(path.read_text())
@@ -265,13 +270,31 @@ def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
         return [f"{path} is not a JSON object of split fingerprints"]
     diff = []
     for name, digest in saved.items():
+        if name == NOVEL_LABELS:
+            if _labels_digest(cfg.novel_labels) != digest:
+                diff.append(f"the novel labels of {cfg.novel_labels} changed")
+            continue
         try:
             now = open_dataset(cfg.data, name).fingerprint()
         except (ConfigError, FormatError):
             now = None  # the split is gone, or was never there (then digest is None too)
         if now != digest:
             diff.append(f"the {name} split of {cfg.data} changed")
+    if cfg.novel_labels and NOVEL_LABELS not in saved:
+        diff.append(f"it kept no fingerprint of its novel labels ({cfg.novel_labels})")
     return diff
+
+
+def _labels_digest(path: str | None) -> str | None:
+    """:func:`labels_fingerprint` of a ``novel_labels`` file; None when there is none."""
+    from real_mini.evaluation.discovery import labels_fingerprint
+
+    if not path:
+        return None
+    try:
+        return labels_fingerprint(path)
+    except (OSError, FormatError):
+        return None
 
 
 def _init_is_il_model(cfg: TrainConfig) -> bool:
@@ -612,6 +635,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     # the splits this run learns from, fingerprinted for reuse (None: wanted but unreadable)
     fingerprints: dict[str, str | None] = {"train": data.fingerprint()}
     given = _given_labels(cfg, data, n_scans)
+    if cfg.novel_labels:  # the open-world loop rewrites them each round
+        fingerprints[NOVEL_LABELS] = _labels_digest(cfg.novel_labels)
     if teacher is not None:  # LwF runs it every step, REAL for its pseudo labels
         teacher.to(cfg.device)
     if cfg.stage == "incremental" and cfg.method == "real":
