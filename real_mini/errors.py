@@ -21,6 +21,10 @@ class ConfigError(RealMiniError):
     """A config with an unknown key, a wrong type or an impossible value."""
 
 
+class ResumeMismatch(ConfigError):
+    """A ``--resume`` of a run that was started with another config or data."""
+
+
 class CheckpointError(RealMiniError):
     """A checkpoint that is corrupted, untrusted or of another shape."""
 

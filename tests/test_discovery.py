@@ -5,6 +5,7 @@ from real_mini.data.taxonomy import IGNORE, NUSCENES_SPLIT
 from real_mini.evaluation.discovery import (
     discover_unknowns,
     discovery_recall,
+    labels_fingerprint,
     load_labels,
     save_labels,
     simulate_annotator,
@@ -52,3 +53,20 @@ def test_label_files_round_trip(tmp_path):
     back = load_labels(save_labels(tmp_path / "l.npz", labels))
     np.testing.assert_array_equal(back["00/000001"], labels["00/000001"])
 
+
+def test_label_digests_follow_the_labels_and_bad_files_are_named(tmp_path):
+    import pytest
+
+    from real_mini.errors import FormatError
+
+    a = {"00/000001": np.array([1, -1, 3]), "00/000002": np.array([2])}
+    b = dict(reversed(a.items()))
+    assert labels_fingerprint(a) == labels_fingerprint(b)
+    assert labels_fingerprint(a) != labels_fingerprint({**a, "00/000002": np.array([3])})
+    # the same numbers split differently between scans are other labels
+    assert labels_fingerprint({"s": np.array([1, 2])}) != labels_fingerprint(
+        {"s": np.array([1]), "t": np.array([2])})
+    path = save_labels(tmp_path / "l.npz", a)
+    path.write_bytes(path.read_bytes()[:40])  # truncated
+    with pytest.raises(FormatError, match="l.npz"):
+        load_labels(path)

@@ -519,13 +519,17 @@ def test_reused_runs_must_come_from_the_same_data(nus, tmp_path):
                                                                           cfg("s2", s1, 2))[0]
     # a run killed and resumed on other data would mix two data sets: refused
     (s2.parent / "model.pt").unlink()
-    with pytest.raises(ConfigError, match="data splits it read"):
+    with pytest.raises(ConfigError, match="split it read changed"):
         train(dataclasses.replace(cfg("s2", s1, 2), resume=True))
 
 
 def test_runs_on_discovered_labels_are_reused_only_with_the_same_labels(nus, tmp_path):
     """The loop rewrites its label file every round; a run trained on other labels
-    must not pass for the new one (the file's bytes change with its write time)."""
+    must not pass for the new one, and one with the same labels must (the file's
+    bytes change with the order and time it was written)."""
+    import shutil
+
+    from real_mini.errors import ResumeMismatch
     from real_mini.evaluation.discovery import save_labels
     from real_mini.experiments.oseg import train_or_reuse
 
@@ -533,6 +537,7 @@ def test_runs_on_discovered_labels_are_reused_only_with_the_same_labels(nus, tmp
     train_set = open_dataset(root, "train")
     labels = {name: np.full(len(train_set[i]), IGNORE) for i, name in
               enumerate(train_set.names())}
+    assert len(labels) == 2
     first = next(iter(labels))
     labels[first][:50] = 1 + NUSCENES_SPLIT.num_old  # the class of step 1
     path = save_labels(tmp_path / "labels.npz", labels)
@@ -540,13 +545,24 @@ def test_runs_on_discovered_labels_are_reused_only_with_the_same_labels(nus, tmp
                       world="nuscenes", epochs=1, max_scans=2, model=SMALL, init=str(m_o),
                       step=1, novel_labels=str(path))
     run = train_or_reuse(cfg)
-    stamp = run.stat().st_mtime_ns
-    save_labels(path, labels)  # rewritten, the same labels: reused
+    stamp, before = run.stat().st_mtime_ns, path.read_bytes()
+    save_labels(path, dict(reversed(labels.items())))  # other bytes, the same labels
+    assert path.read_bytes() != before
     assert train_or_reuse(cfg) == run and run.stat().st_mtime_ns == stamp
     labels[first][50:60] = 1 + NUSCENES_SPLIT.num_old
     save_labels(path, labels)
     with pytest.raises(ConfigError, match="novel labels of .* changed"):
         train_or_reuse(cfg)
     assert run.exists()  # refused, not deleted
+    # an interrupted run (last.pt only) on the old labels: --resume refuses, --force restarts
+    shutil.copytree(run.parent, tmp_path / "cut")
+    (tmp_path / "cut" / "model.pt").unlink()
+    cut = dataclasses.replace(cfg, out=str(tmp_path / "cut"))
+    with pytest.raises(ResumeMismatch, match="novel labels it read changed"):
+        train_or_reuse(cut)
+    assert (tmp_path / "cut" / "last.pt").exists()
+    fresh = train_or_reuse(cut, force=True)
+    assert json.loads((fresh.parent / trainer.DATA_FINGERPRINT).read_text())[
+        trainer.NOVEL_LABELS] == trainer._labels_digest(str(path))
     (run.parent / trainer.DATA_FINGERPRINT).unlink()  # a run saved before labels had one
     assert "no fingerprint of its novel labels" in trainer.data_differences(run.parent, cfg)[0]

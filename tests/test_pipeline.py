@@ -207,7 +207,7 @@ def test_every_stage_of_a_protocol_trains_with_its_lovasz_weight(tiny_world, tmp
                                                                   monkeypatch):
     """One closed-set loss per protocol: M_o and M_i are fine-tuned with the Lovász term
     M_c learned with (without it, 4 epochs undid M_c's small classes)."""
-    from real_mini.experiments import incremental, oseg
+    from real_mini.experiments import incremental, open_world, oseg
 
     class Stop(Exception):
         pass
@@ -230,5 +230,16 @@ def test_every_stage_of_a_protocol_trains_with_its_lovasz_weight(tiny_world, tmp
     with pytest.raises(Stop):
         incremental.run_il({"world": "kitti", "data": str(tiny_world), "checkpoints": ck},
                            tmp_path, mode="probe")
-    assert [c.stage for c in seen] == ["closed", "upper", "open", "incremental"]
+    # the open-world loop, with discovery stubbed out: only its config is looked at
+    monkeypatch.setattr(open_world, "train_or_reuse", record)
+    monkeypatch.setattr(open_world, "load_checkpoint", lambda *a, **k: (None, None))
+    monkeypatch.setattr(open_world, "pick_model_threshold", lambda *a, **k: 0.5)
+    monkeypatch.setattr(open_world, "discovery_round", lambda *a, **k: ({}, {}))
+    monkeypatch.setattr(open_world, "save_labels", lambda path, labels: path)
+    with pytest.raises(Stop):
+        open_world.run_open_world({"world": "kitti", "data": str(tiny_world),
+                                   "checkpoints": ck}, {}, tmp_path, mode="probe")
+    assert [c.stage for c in seen] == ["closed", "upper", "open", "incremental",
+                                       "incremental"]
+    assert seen[-1].novel_labels is not None  # that one is the loop's
     assert all(c.lovasz == 0.5 for c in seen)

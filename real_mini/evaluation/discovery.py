@@ -129,12 +129,13 @@ def load_labels(path: str | Path) -> dict[str, np.ndarray]:
         raise FormatError(f"{path}: not a real-mini label file ({e})") from e
 
 
-def labels_fingerprint(path: str | Path) -> str:
-    """A digest of the labels a :func:`save_labels` file holds, for the reuse check of
-    the runs trained on it: of the labels, not of the file, whose zip entries carry
-    the time they were written."""
+def labels_fingerprint(labels: dict[str, np.ndarray]) -> str:
+    """A digest of per-scan labels (as :func:`load_labels` returns them), for the reuse
+    check of the runs trained on them: of the labels, not of their file, whose zip
+    entries carry the time they were written and follow the order they were given."""
     h = hashlib.sha256()
-    for name, labels in sorted(load_labels(path).items()):
+    for name, lab in sorted(labels.items()):
+        lab = np.ascontiguousarray(lab, dtype=np.int64)
         h.update(name.encode())
-        h.update(np.ascontiguousarray(labels, dtype=np.int64).tobytes())
+        h.update(lab.tobytes())
     return h.hexdigest()

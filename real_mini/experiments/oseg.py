@@ -23,7 +23,7 @@ from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.generate import generate_world
 from real_mini.data.taxonomy import UNKNOWN, Split, get_split
-from real_mini.errors import ConfigError
+from real_mini.errors import ConfigError, ResumeMismatch
 from real_mini.evaluation.evaluate import (
     collect,
     evaluate_method,
@@ -99,7 +99,12 @@ def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
             raise ConfigError(f"{out} {why}; pass --force to retrain it")
         shutil.rmtree(out)
     elif (out / "last.pt").exists():
-        return train(dataclasses.replace(cfg, resume=True))
+        try:
+            return train(dataclasses.replace(cfg, resume=True))
+        except ResumeMismatch:
+            if not force:
+                raise
+            shutil.rmtree(out)  # an interrupted run of another config or data: start over
     return train(cfg)
 
 

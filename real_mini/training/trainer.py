@@ -41,7 +41,7 @@ from tqdm.auto import tqdm
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_json_atomic
 from real_mini.data.taxonomy import IGNORE, Split
-from real_mini.errors import CheckpointError, ConfigError, FormatError
+from real_mini.errors import CheckpointError, ConfigError, FormatError, ResumeMismatch
 from real_mini.model.network import (
     SENSOR_GEOMETRY,
     ModelConfig,
@@ -287,13 +287,13 @@ def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
 
 def _labels_digest(path: str | None) -> str | None:
     """:func:`labels_fingerprint` of a ``novel_labels`` file; None when there is none."""
-    from real_mini.evaluation.discovery import labels_fingerprint
+    from real_mini.evaluation.discovery import labels_fingerprint, load_labels
 
     if not path:
         return None
     try:
-        return labels_fingerprint(path)
-    except (OSError, FormatError):
+        return labels_fingerprint(load_labels(path))
+    except FormatError:  # gone or unreadable: it differs from any digest
         return None
 
 
@@ -507,11 +507,13 @@ def broadcast_from_rank0(value: torch.Tensor | None, device: str) -> torch.Tenso
     return t.cpu()
 
 
-def _given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int) -> dict[int, np.ndarray]:
-    """The ``novel_labels`` file of an incremental step, by scan index (empty without one)."""
+def _given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int
+                  ) -> tuple[dict[int, np.ndarray], str | None]:
+    """The ``novel_labels`` file of an incremental step, by scan index (empty without one),
+    and the digest of the labels read (``labels_fingerprint``; None without a file)."""
     if not cfg.novel_labels:
-        return {}
-    from real_mini.evaluation.discovery import load_labels
+        return {}, None
+    from real_mini.evaluation.discovery import labels_fingerprint, load_labels
 
     table = load_labels(cfg.novel_labels)
     out = {}
@@ -523,7 +525,7 @@ def _given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int) -> dict[in
             raise ConfigError(f"{cfg.novel_labels}: scan {name!r} has {len(data[i])} points, "
                               f"the file gives {len(table[name])} labels")
         out[i] = table[name]
-    return out
+    return out, labels_fingerprint(table)
 
 
 def distributed_setup(device: str) -> tuple[int, int]:
@@ -634,9 +636,9 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     meta_extra: dict = {}
     # the splits this run learns from, fingerprinted for reuse (None: wanted but unreadable)
     fingerprints: dict[str, str | None] = {"train": data.fingerprint()}
-    given = _given_labels(cfg, data, n_scans)
+    given, digest = _given_labels(cfg, data, n_scans)
     if cfg.novel_labels:  # the open-world loop rewrites them each round
-        fingerprints[NOVEL_LABELS] = _labels_digest(cfg.novel_labels)
+        fingerprints[NOVEL_LABELS] = digest
     if teacher is not None:  # LwF runs it every step, REAL for its pseudo labels
         teacher.to(cfg.device)
     if cfg.stage == "incremental" and cfg.method == "real":
@@ -678,11 +680,15 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     if cfg.resume and last.exists():
         payload = read_checkpoint(last)
         diff = config_differences(payload.get("train_config", {}), cfg)
-        if payload.get("data_fingerprint", fingerprints) != fingerprints:
-            diff.append(f"the data splits it read ({', '.join(sorted(fingerprints))}) changed")
+        saved = payload.get("data_fingerprint", fingerprints)
+        changed = sorted(k for k in set(saved) | set(fingerprints)
+                         if saved.get(k) != fingerprints.get(k))
+        diff += [f"the {k.replace('_', ' ')} it read changed" if k == NOVEL_LABELS else
+                 f"the {k} split it read changed" for k in changed]
         if diff:  # a resumed schedule or BN mode would silently change half-way
-            raise ConfigError(f"{last} was started with another config ({'; '.join(diff)}); "
-                              "resume it with the same settings, or choose another --out")
+            raise ResumeMismatch(f"{last} was started with another config or data "
+                                 f"({'; '.join(diff)}); resume it with the same settings, "
+                                 "or choose another --out (reproduce: --force restarts it)")
         load_weights(model, payload["state_dict"], str(last))
         opt.load_state_dict(payload["optimizer"])
         sched.load_state_dict(payload["scheduler"])
