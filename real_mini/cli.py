@@ -190,8 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--p-syn", dest="p_syn", type=float)
     t.add_argument("--synthesis", choices=("plain", "ground", "none"))
     t.add_argument("--lovasz", type=float,
-                   help="weight of a Lovász-softmax term added to the stage's loss (full "
-                   "protocol: 1 for closed / upper; off by default in open / incremental)")
+                   help="weight of a Lovász-softmax term added to the stage's loss (default 0; "
+                   "the full protocol uses 1 in every stage)")
     t.add_argument("--seed", type=int)
     t.add_argument("--device")
     t.add_argument("--threads", type=int)

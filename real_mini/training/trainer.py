@@ -88,8 +88,8 @@ class TrainConfig:
     min_points: int = 20
     class_weight_power: float = 0.5  # CE class weights = freq^-power (0: unweighted)
     # weight of a Lovász-softmax term (Cylinder3D: 1), added to the stage's loss. The full
-    # protocol trains M_c and the upper bound with it; in open / incremental it is off by
-    # default (KITTI, val: see docs/decisions.md, "Lovász in the fine-tuning stages")
+    # protocol uses it in every stage, so fine-tuning keeps the loss M_c learned with
+    # (docs/decisions.md, "Lovász in the fine-tuning stages")
     lovasz: float = 0.0
     augment: bool = True
     seed: int = 0
@@ -251,7 +251,10 @@ def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
     or a ``novel_labels`` file, whose state then cannot be checked.
     """
     path = Path(run) / DATA_FINGERPRINT
+    no_labels_digest = f"it kept no fingerprint of its novel labels ({cfg.novel_labels})"
     if not path.is_file():
+        if cfg.novel_labels:
+            return [no_labels_digest]
         try:
             payload = read_checkpoint(Path(run) / "model.pt")
         except CheckpointError as e:
@@ -259,8 +262,6 @@ def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
         debias = payload.get("train_config", {}).get("pseudo_debias", False)
         read_val = payload.get("teacher_threshold") is not None or (
             payload.get("pseudo_logit_shift") is not None and not debias)
-        if cfg.novel_labels:
-            return [f"it kept no fingerprint of its novel labels ({cfg.novel_labels})"]
         return ["it read the val split before runs kept data fingerprints"] if read_val else []
     try:
         saved = json.loads(path.read_text())
@@ -281,7 +282,7 @@ def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
         if now != digest:
             diff.append(f"the {name} split of {cfg.data} changed")
     if cfg.novel_labels and NOVEL_LABELS not in saved:
-        diff.append(f"it kept no fingerprint of its novel labels ({cfg.novel_labels})")
+        diff.append(no_labels_digest)
     return diff
 
 
