@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import threading
 import warnings
 
 import numpy as np
@@ -10,7 +13,7 @@ from PIL import Image
 
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import KITTI_SPLIT, SEMANTIC_KITTI, UNKNOWN_RGB
-from real_mini.errors import ConfigError
+from real_mini.errors import ConfigError, RenderError
 from real_mini.rendering import (
     IGNORE_RGB,
     Camera,
@@ -26,6 +29,8 @@ from real_mini.rendering import (
     score_colors,
 )
 from real_mini.rendering import renderer as renderer_mod
+from real_mini.rendering import server as server_mod
+from real_mini.rendering.renderer import fallback_reason
 
 # Every Open3D render in this file uses one size, so the process-wide renderer
 # is not resampled when this file runs alone.
@@ -53,6 +58,11 @@ def _centroid(img: np.ndarray, rgb: tuple[int, int, int]) -> np.ndarray:
     rows, cols = np.nonzero((img == np.asarray(rgb, np.uint8)).all(axis=2))
     assert len(rows) > 20, f"colour {rgb} is (almost) absent from the image"
     return np.array([cols.mean(), rows.mean()])
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
 CAM = Camera.chase(distance=6.0, height=4.0, look_ahead=10.0)
@@ -157,7 +167,6 @@ def test_open3d_render_matches_fallback(o3d_ready: None) -> None:
     for col in BLOBS.values():
         assert np.linalg.norm(_centroid(img, col) - _centroid(ref, col)) < 3
     assert tuple(img[0, 0]) == (255, 255, 255)
-    assert renderer_mod.renderers_created == 1
 
 
 def test_open3d_other_size_reuses_renderer(o3d_ready: None) -> None:
@@ -168,7 +177,85 @@ def test_open3d_other_size_reuses_renderer(o3d_ready: None) -> None:
     ref = render_points(xyz, rgb, CAM, 200, 100, backend_name="fallback")
     for col in BLOBS.values():
         assert np.linalg.norm(_centroid(img, col) - _centroid(ref, col)) < 3
-    assert renderer_mod.renderers_created == 1
+    assert server_mod.server().started == 1
+
+
+def test_open3d_renders_from_any_thread(o3d_ready: None) -> None:
+    """Filament aborts a process whose renderer is used from a thread that did not create
+    it; a widget callback in Jupyter runs on such a thread."""
+    xyz, rgb = _scene()
+    main = render_points(xyz, rgb, CAM, W, H, point_size=2, backend_name="open3d")
+    out: dict = {}
+
+    def work(i: int) -> None:
+        out[i] = render_points(xyz, rgb, CAM, W, H, point_size=2, backend_name="open3d")
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(out) == [0, 1, 2]
+    assert all(np.array_equal(img, main) for img in out.values())
+
+
+def test_open3d_memory_stays_flat_over_300_renders(o3d_ready: None, monkeypatch) -> None:
+    """render_to_image leaks in Open3D itself; the child is recycled before it grows far,
+    and a recycled child draws the same pixels."""
+    monkeypatch.setattr(server_mod, "RECYCLE_MB", 200.0)  # a few MB leak per frame
+    xyz, rgb = _scene()
+    srv = server_mod.RenderServer()
+    try:
+        first = srv.render(xyz, rgb, CAM, W, H, 2, (255, 255, 255))
+        parent0, peak = _rss_mb(), 0.0
+        for i in range(300):
+            img = srv.render(xyz, rgb, CAM, W, H, 2, (255, 255, 255))
+            peak = max(peak, srv.rss_mb - srv.base_rss_mb)
+            if i % 50 == 0:
+                assert np.array_equal(img, first), f"render {i} differs after recycling"
+        parent_growth = _rss_mb() - parent0
+    finally:
+        srv.stop()
+    assert srv.started >= 2, "the child was never recycled"
+    # one frame past the limit, plus what the first frame allocates once
+    assert peak < server_mod.RECYCLE_MB + 100, f"child grew by {peak:.0f} MB"
+    assert parent_growth < 0.05 * 300, f"this process grew by {parent_growth:.0f} MB"
+
+
+def test_a_dead_render_process_costs_no_image(o3d_ready: None) -> None:
+    xyz, rgb = _scene()
+    srv = server_mod.RenderServer()
+    try:
+        ref = srv.render(xyz, rgb, CAM, W, H, 2, (255, 255, 255))
+        os.kill(srv._proc.pid, signal.SIGABRT)  # as a driver's abort would
+        srv._proc.wait()
+        with pytest.raises(RenderError, match="status -6"):
+            srv.render(xyz, rgb, CAM, W, H, 2, (255, 255, 255))
+        again = srv.render(xyz, rgb, CAM, W, H, 2, (255, 255, 255))  # a fresh child
+        assert np.array_equal(again, ref) and srv.started == 2
+    finally:
+        srv.stop()
+
+
+def test_open3d_failing_twice_falls_back_with_a_reason(monkeypatch) -> None:
+    calls = []
+
+    def broken(*args):
+        calls.append(1)
+        raise RenderError("Open3D rendering: the render process ended with status -6")
+
+    monkeypatch.setattr(renderer_mod, "_backend", "open3d")
+    monkeypatch.setattr(renderer_mod, "_warned", False)
+    monkeypatch.setattr(renderer_mod, "_reason", None)
+    monkeypatch.setattr(renderer_mod, "_render_open3d", broken)
+    xyz, rgb = _scene()
+    with pytest.warns(RuntimeWarning, match="status -6"):
+        img = render_points(xyz, rgb, CAM, W, H)
+    assert len(calls) == 2  # one retry with a fresh child, then the fallback
+    _check_image(img)
+    assert renderer_mod.backend() == "fallback" and "status -6" in fallback_reason()
+    with pytest.raises(RenderError):  # asked for Open3D by name: no silent fallback
+        render_points(xyz, rgb, CAM, W, H, backend_name="open3d")
 
 
 def test_render_scan_colourings() -> None:

@@ -30,8 +30,8 @@ def explorer(tiny_world) -> Explorer:
     split = get_split("kitti")
     data = open_dataset(tiny_world, "test")
     models = {"M_c": _model(split, 0), "M_o": _model(split, 3)}
-    # the numpy renderer: Open3D is covered by test_rendering, and a Filament renderer
-    # created here can abort the pytest process at exit (SIGABRT in its teardown)
+    # the numpy renderer keeps these tests fast; Open3D from widget threads is tested in
+    # test_rendering and, driven by a person's slider, in test_browser
     return explore(data, models, split, width=160, height=100, point_size=2,
                    backend_name="fallback")
 
@@ -50,10 +50,56 @@ def test_threshold_changes_image_and_metrics(explorer):
 def test_observers_fire_on_widget_changes(explorer):
     n = explorer.renders
     explorer.threshold.value = 0.37  # as a slider move would
+    assert explorer.wait()
     assert explorer.renders == n + 1
     assert "0.37" in explorer.text.value
     explorer.on_change({"name": "value"})
+    assert explorer.wait()
     assert explorer.renders == n + 2
+
+
+def test_a_drag_renders_the_latest_value_without_a_backlog(explorer, monkeypatch):
+    import threading
+    import time
+
+    slow = explorer.render
+    started = threading.Event()
+
+    def render():
+        started.set()
+        time.sleep(0.2)  # a slow frame: the drag outruns it
+        return slow()
+
+    monkeypatch.setattr(explorer, "render", render)
+    explorer.set(stage="M_o", coloring="open-set", threshold=0.5)
+    started.clear()
+    n = explorer.renders
+    explorer.threshold.value = 0.01
+    assert started.wait(5)
+    for v in np.linspace(0.02, 0.9, 30):  # 30 values while the first frame draws
+        explorer.threshold.value = round(float(v), 2)
+    assert explorer.wait()
+    assert explorer.renders - n <= 3, "stale slider values were rendered one by one"
+    assert "λ_th = 0.90" in explorer.text.value
+    shown = explorer.image.value
+    monkeypatch.setattr(explorer, "render", slow)
+    explorer.set(threshold=0.9)
+    assert explorer.image.value == shown  # the last frame is the state the slider ended at
+
+
+def test_a_failing_render_is_shown_in_the_widget_not_raised(explorer, monkeypatch):
+    def broken():
+        raise RuntimeError("driver lost")
+
+    monkeypatch.setattr(explorer, "render", broken)
+    explorer.azimuth.value = explorer.azimuth.value + 5
+    assert explorer.wait()
+    assert "driver lost" in explorer.text.value and "could not draw" in explorer.text.value
+    assert explorer.error and "driver lost" in explorer.error
+    monkeypatch.undo()
+    explorer.azimuth.value = explorer.azimuth.value + 5  # the next move draws again
+    assert explorer.wait()
+    assert explorer.error is None and "precision" in explorer.text.value
 
 
 def test_predictions_cached_per_scan_and_stage(explorer):

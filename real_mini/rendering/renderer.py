@@ -12,12 +12,17 @@ the Open3D renderer without a working Vulkan driver aborts the whole process
 (no Python exception), so the first call probes it in a child process. Set
 ``REAL_MINI_RENDERER=open3d`` or ``=fallback`` to skip the probe.
 
-Open3D allows one ``OffscreenRenderer`` per process (a second one, or
-create/destroy cycles, crash or leak), and its size is fixed at creation and
-cannot be changed afterwards (``Open3DScene.set_view_size`` does not change the
-read-back size). Decision: the singleton is created at the *first* requested
-size. A later request of another size is rendered on that canvas with the
-requested aspect ratio in the projection and resampled to the requested size
+Open3D renders happen in one child process that owns the only Filament
+renderer (:mod:`real_mini.rendering.server`), so :func:`render_points` is safe
+from any thread (Filament aborts when a thread other than its creator uses
+it) and memory stays bounded (its read-back leaks; the child is recycled).
+If the child fails twice in a row, the process switches to the fallback with
+one warning; :func:`fallback_reason` says why.
+
+A renderer's size is fixed at creation (``Open3DScene.set_view_size`` does
+not change the read-back size), so the child's canvas is the *first*
+requested size of the process. A later request of another size is rendered on
+that canvas with the requested aspect ratio in the projection and resampled
 with nearest-neighbour (exact palette colours, same framing; point sizes are
 scaled so splats keep their pixel size). For best quality, use one image size
 per process, or make the first render at the largest size you need.
@@ -25,14 +30,12 @@ per process, or make the first render at the largest size you need.
 
 from __future__ import annotations
 
-import atexit
-import contextlib
 import os
 import subprocess
 import sys
 import threading
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -41,6 +44,7 @@ from real_mini.data.taxonomy import Taxonomy
 from real_mini.errors import ConfigError, RenderError
 from real_mini.rendering.camera import Camera
 from real_mini.rendering.colors import IGNORE_RGB, label_colors, score_colors
+from real_mini.rendering.server import server
 
 ENV_VAR = "REAL_MINI_RENDERER"
 BACKENDS = ("open3d", "fallback")
@@ -66,10 +70,7 @@ print("REAL_MINI_PROBE_OK", flush=True)
 _lock = threading.RLock()
 _backend: str | None = None
 _warned = False
-_renderer = None  # the process-wide OffscreenRenderer
-_renderer_size: tuple[int, int] | None = None  # (width, height) it was created with
-#: how many OffscreenRenderers this process created (must stay <= 1).
-renderers_created = 0
+_reason: str | None = None  # why this process renders with the fallback
 
 
 # --------------------------------------------------------------------- backend
@@ -88,8 +89,8 @@ def _probe_open3d(timeout: float = 120.0) -> tuple[bool, str]:
 
 
 def _fall_back(reason: str) -> str:
-    global _backend, _warned
-    _backend = "fallback"
+    global _backend, _warned, _reason
+    _backend, _reason = "fallback", reason
     if not _warned:
         _warned = True
         warnings.warn(
@@ -126,94 +127,13 @@ def backend() -> str:
         return _fall_back(reason)
 
 
-# --------------------------------------------------------------------- open3d
-@contextlib.contextmanager
-def _quiet_fds() -> Iterator[None]:
-    """Silence C-level stdout/stderr (Filament prints its engine banner there)."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    try:
-        saved = [os.dup(1), os.dup(2)]
-    except OSError:  # no real file descriptors (embedded interpreters)
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in (*saved, devnull):
-            os.close(fd)
-
-
-def _get_renderer(width: int, height: int):
-    global _renderer, _renderer_size, renderers_created
-    if _renderer is None:
-        from open3d.visualization import rendering
-
-        if renderers_created:  # a previous creation failed half-way: never try twice
-            raise RenderError("the Open3D renderer could not be created in this process")
-        renderers_created += 1
-        with _quiet_fds():
-            _renderer = rendering.OffscreenRenderer(int(width), int(height))
-        _renderer.scene.view.set_post_processing(False)
-        _renderer_size = (int(width), int(height))
-        atexit.register(_release_renderer)
-    return _renderer, _renderer_size
-
-
-def _release_renderer() -> None:
-    """Free the renderer while the interpreter is still whole: left to module teardown,
-    Filament can abort the process (SIGABRT) after e.g. IPython/ipywidgets were imported."""
-    global _renderer
-    if _renderer is not None:
-        _renderer.scene.clear_geometry()
-        _renderer = None
-        import gc
-
-        gc.collect()
+def fallback_reason() -> str | None:
+    """Why this process renders with the numpy fallback (None while Open3D works)."""
+    return _reason
 
 
 def _render_open3d(xyz, rgb, camera, width, height, point_size, background) -> np.ndarray:
-    import open3d as o3d
-    from open3d.visualization import rendering
-
-    r, (cw, ch) = _get_renderer(width, height)
-    scene = r.scene
-    scene.clear_geometry()
-    scene.set_background([*(np.asarray(background, dtype=np.float64) / 255.0), 1.0])
-    # splats keep their size in *output* pixels when the canvas is resampled
-    scale = float(np.sqrt((cw / width) * (ch / height)))
-    if len(xyz):
-        pc = o3d.geometry.PointCloud()
-        pc.points = o3d.utility.Vector3dVector(xyz.astype(np.float64))
-        pc.colors = o3d.utility.Vector3dVector(rgb.astype(np.float64) / 255.0)
-        mat = rendering.MaterialRecord()
-        mat.shader = "defaultUnlit"
-        mat.point_size = float(point_size) * scale
-        scene.add_geometry("points", pc, mat)
-    near, far = camera.clip_planes(xyz)
-    # the requested aspect, not the canvas's: resampling below undoes the stretch
-    scene.camera.set_projection(
-        float(camera.fov_deg), width / height, near, far, rendering.Camera.FovType.Vertical
-    )
-    _, up, _ = camera.basis()
-    scene.camera.look_at(
-        np.asarray(camera.center, np.float32), np.asarray(camera.eye, np.float32),
-        up.astype(np.float32),
-    )
-    img = np.asarray(r.render_to_image())[:, :, :3].copy()
-    # leave the scene empty: Filament aborts the process at exit ("destroying
-    # MaterialInstance ... still in use") when geometry outlives the interpreter
-    scene.clear_geometry()
-    if (cw, ch) != (width, height):
-        from PIL import Image
-
-        img = np.asarray(Image.fromarray(img).resize((width, height), Image.Resampling.NEAREST))
-    return np.ascontiguousarray(img, dtype=np.uint8)
+    return server().render(xyz, rgb, camera, width, height, point_size, background)
 
 
 # --------------------------------------------------------------------- fallback
@@ -283,14 +203,15 @@ def render_points(
     if name not in BACKENDS:
         raise ConfigError(f"renderer {name!r} does not exist; use one of {', '.join(BACKENDS)}")
     if name == "open3d":
-        with _lock:
-            try:
-                return _render_open3d(xyz, rgb, camera, width, height, point_size, background)
-            except RenderError:
-                raise
-            except Exception as exc:  # a driver problem must not cost the figure
+        args = (xyz, rgb, camera, width, height, point_size, background)
+        try:
+            return _render_open3d(*args)
+        except RenderError:
+            try:  # a fresh child once: one bad frame must not cost the session
+                return _render_open3d(*args)
+            except RenderError as exc:
                 if backend_name:
-                    raise RenderError(f"Open3D rendering failed: {exc}") from exc
+                    raise
                 _fall_back(f"Open3D rendering failed: {exc}")
     return _render_fallback(xyz, rgb, camera, width, height, point_size, background)
 

@@ -10,7 +10,15 @@ live (:func:`real_mini.evaluation.metrics.unknown_prf`).
 Model predictions are computed once per (scan, stage) by
 :class:`PredictionCache`; slider moves only re-colour and re-render.
 
-Everything is callable from code, so notebooks run headless under nbval::
+A person's slider moves arrive as widget messages, on whichever thread the
+kernel handles them (ipykernel 7 uses subshell threads), and a drag sends many
+values. The observers therefore only wake one drawing thread, which renders
+the *latest* state of every control and then looks again: stale values are
+dropped, not queued, and the kernel's message handler never blocks. A failure
+there is shown in the widget's text, never raised into the kernel.
+
+Everything is callable from code, so notebooks run headless under nbval
+(:meth:`Explorer.set` renders synchronously)::
 
     ex = explore(dataset, {"M_c": m_c, "M_o": m_o}, split)
     ex.set(stage="M_o", coloring="open-set", threshold=0.4)
@@ -22,6 +30,7 @@ from __future__ import annotations
 import html
 import io
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +42,7 @@ from real_mini.evaluation.metrics import unknown_prf
 from real_mini.model.network import RealNet
 from real_mini.rendering.camera import Camera
 from real_mini.rendering.colors import score_colors
-from real_mini.rendering.renderer import render_points
+from real_mini.rendering.renderer import fallback_reason, render_points
 from real_mini.rendering.views import prediction_colors, prediction_legend
 
 COLORINGS = ("ground truth", "closed-set", "open-set", "unknown score")
@@ -156,7 +165,13 @@ class Explorer:
         self.backend_name = backend_name  # None: the process-wide renderer (Open3D if it works)
         self.cache = PredictionCache(dataset, models, split, device)
         self.renders = 0
-        self._busy = False
+        self.error: str | None = None  # the last failure of a drawing-thread render
+        self._busy = False  # set() changes several controls: observers wait for it
+        self._draw_lock = threading.RLock()  # one refresh at a time, from any thread
+        self._wake = threading.Condition()
+        self._dirty = False
+        self._drawing = False
+        self._thread: threading.Thread | None = None
         stage = list(models)[-1]
         self.scan = w.Dropdown(options=[(n, i) for i, n in enumerate(dataset.names())], value=0,
                                description="scan")
@@ -211,21 +226,58 @@ class Explorer:
 
     # -------------------------------------------------------------- callbacks
     def on_change(self, change: dict | None = None) -> None:
-        """Observer of every control: re-colour, re-render, update the text."""
-        if not self._busy:
-            self.refresh()
+        """Observer of every control: ask the drawing thread for a new frame."""
+        if self._busy:
+            return
+        with self._wake:
+            self._dirty = True
+            if self._thread is None or not self._thread.is_alive():
+                self._thread = threading.Thread(target=self._draw_loop, daemon=True,
+                                                name="real-mini explorer")
+                self._thread.start()
+            self._wake.notify()
+
+    def _draw_loop(self) -> None:
+        while True:
+            with self._wake:
+                while not self._dirty:
+                    self._drawing = False
+                    self._wake.notify_all()  # wake wait()
+                    self._wake.wait()
+                self._dirty, self._drawing = False, True
+            try:
+                self.refresh()
+                self.error = None
+            except Exception as exc:  # a dead kernel loses the student's session
+                self.error = f"{type(exc).__name__}: {exc}"
+                self.text.value = (f"<span style='color:#b00020'><b>could not draw this view"
+                                   f"</b>: {html.escape(self.error)}</span>")
+
+    def wait(self, timeout: float = 60.0) -> bool:
+        """Block until the drawing thread has shown the latest state (True) or time ran out."""
+        with self._wake:
+            return self._wake.wait_for(lambda: not self._dirty and not self._drawing, timeout)
 
     def refresh(self) -> None:
-        p = self.prediction
-        m = self.metrics()
-        n_unknown = int((p.gt == UNKNOWN).sum())
-        self.text.value = (
-            f"<b>{html.escape(self.stage.value)}</b> ({p.method} score) · λ_th = "
-            f"{self.threshold.value:.2f} · unknown precision {m['precision']:.3f} · recall "
-            f"{m['recall']:.3f} · IoU {m['iou']:.3f} · {n_unknown} novel points in this scan")
-        self.legend.value = legend_html(p, self.coloring.value, self.threshold.value, self.split)
-        self.image.value = png_bytes(self.render())
-        self.renders += 1
+        """Re-colour, re-render and update the text for the current controls."""
+        with self._draw_lock:
+            p = self.prediction
+            m = self.metrics()
+            n_unknown = int((p.gt == UNKNOWN).sum())
+            image = png_bytes(self.render())
+            text = (
+                f"<b>{html.escape(self.stage.value)}</b> ({p.method} score) · λ_th = "
+                f"{self.threshold.value:.2f} · unknown precision {m['precision']:.3f} · recall "
+                f"{m['recall']:.3f} · IoU {m['iou']:.3f} · {n_unknown} novel points in this scan")
+            if self.backend_name is None and fallback_reason():
+                text += (f"<br><span style='color:#b00020'>Open3D could not render "
+                         f"({html.escape(fallback_reason())}); showing the numpy fallback"
+                         f"</span>")
+            self.legend.value = legend_html(p, self.coloring.value, self.threshold.value,
+                                            self.split)
+            self.image.value = image
+            self.text.value = text
+            self.renders += 1
 
     def set(self, **values) -> Explorer:
         """Set several controls at once (one re-render): ``set(threshold=0.4, azimuth=90)``."""
