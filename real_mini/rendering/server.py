@@ -142,6 +142,8 @@ class RenderServer:
     # -------------------------------------------------------------- lifecycle
     def _spawn(self) -> None:
         assert self.canvas is not None
+        if self._log is not None:
+            self._log.close()
         self._log = tempfile.TemporaryFile()
         env = dict(os.environ)
         # the child imports this package even when it is not installed

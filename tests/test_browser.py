@@ -1,0 +1,287 @@
+"""The course in a real JupyterLab, driven by a real browser, as a student drives it.
+
+nbval runs the notebooks' cells in one thread and calls widget callbacks from code, so it
+cannot see what only a person's browser causes: widget messages handled on the kernel's
+other threads, many slider values in a row. This test starts JupyterLab on loopback
+(a free port, a token, temporary runtime and settings folders), opens a copy of notebook 3
+in headless Chromium (Debian's chromium and chromium-driver, driven through Selenium),
+runs every cell from the Run menu, moves the λ_th and azimuth sliders with the keyboard and
+drags the distance slider with the mouse,
+and checks that the kernel is alive with the explorer in its memory, that the image and the
+precision / recall text follow the sliders, and that no cell shows an error. Screenshots of
+a failing run are kept in ``test-artifacts/browser/`` (and the explorer after the moves of
+a passing one).
+
+It skips only where no Chromium can be installed; under CI (``CI`` set) a missing browser
+is a failure.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import secrets
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+NOTEBOOK = "03_redundancy_classifiers.ipynb"
+ARTIFACTS = REPO / "test-artifacts" / "browser"
+CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+
+pytestmark = pytest.mark.slow
+
+
+def _need_browser() -> None:
+    missing = [n for n, p in (("chromium", CHROMIUM), ("chromedriver", CHROMEDRIVER)) if not p]
+    if missing:
+        msg = (f"no {' / '.join(missing)} on PATH: install Debian's chromium and "
+               f"chromium-driver (scripts/setup.sh does, as root)")
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+    pytest.importorskip("selenium", reason="selenium is pinned in environment.txt")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    """A JupyterLab server on loopback over a folder holding a copy of notebook 3."""
+    _need_browser()
+    root = tmp_path_factory.mktemp("lab")
+    shutil.copy(REPO / "notebooks" / NOTEBOOK, root / NOTEBOOK)  # autosave stays out of the repo
+    runtime, settings = root / ".runtime", root / ".settings"
+    notify = settings / "@jupyterlab" / "apputils-extension"
+    notify.mkdir(parents=True)
+    (notify / "notification.jupyterlab-settings").write_text(
+        json.dumps({"checkForUpdates": False, "fetchNews": "false"}))
+    port, token = _free_port(), secrets.token_hex(16)
+    env = dict(os.environ, JUPYTER_RUNTIME_DIR=str(runtime),
+               JUPYTERLAB_SETTINGS_DIR=str(settings), PYTHONUNBUFFERED="1")
+    log = open(tmp_path_factory.mktemp("log") / "lab.log", "w")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jupyter", "lab", "--no-browser", "--ip", "127.0.0.1",
+         "--port", str(port), "--ServerApp.port_retries=0", f"--IdentityProvider.token={token}",
+         f"--ServerApp.root_dir={root}", "--allow-root"],
+        env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+    )
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            if proc.poll() is not None:
+                pytest.fail(f"JupyterLab exited ({proc.returncode}): see {log.name}")
+            try:
+                urllib.request.urlopen(f"{base}/api/status?token={token}", timeout=5)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    pytest.fail(f"JupyterLab did not answer in 120 s: see {log.name}")
+                time.sleep(0.5)
+        yield {"base": base, "token": token, "runtime": runtime, "root": root,
+               "log": Path(log.name)}
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, 9)
+            proc.wait()
+        log.close()
+
+
+@pytest.fixture(scope="module")
+def browser(lab):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+              "--no-first-run", "--disable-background-networking", "--disable-component-update",
+              "--disable-sync", "--window-size=1400,1100",
+              f"--user-data-dir={lab['root'] / '.chromium'}"):
+        opts.add_argument(a)
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    yield driver
+    driver.quit()
+
+
+def _wait(predicate, timeout: float, what: str, driver=None, poll: float = 0.5):
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        if driver is not None:
+            _no_dead_kernel(driver)
+        time.sleep(poll)
+
+
+def _no_dead_kernel(driver) -> None:
+    dialogs = driver.execute_script(
+        "return [...document.querySelectorAll('.jp-Dialog')].map(e => e.textContent)")
+    for text in dialogs:
+        assert "died" not in text and "Restarting" not in text, f"kernel dialog: {text}"
+
+
+def _js(driver, script: str):
+    return driver.execute_script(script)
+
+
+CELL_STATE = """
+const cells = [...document.querySelectorAll('.jp-Notebook .jp-CodeCell')];
+return cells.map(c => (c.querySelector('.jp-InputPrompt') || {}).textContent || '');
+"""
+ERRORS = """
+return [...document.querySelectorAll('.jp-OutputArea-output')]
+  .map(e => e.textContent).filter(t => /Traceback|\\w+Error: /.test(t));
+"""
+EXPLORER = """
+const box = [...document.querySelectorAll('.widget-vbox')].find(
+  b => b.querySelector('.widget-image') && b.querySelector('.widget-slider'));
+if (!box) return null;
+const html = [...box.querySelectorAll('.widget-html-content')].map(e => e.textContent);
+const sliders = {};
+for (const s of box.querySelectorAll('.widget-slider')) {
+  const label = (s.querySelector('.widget-label') || {}).textContent || '';
+  sliders[label.trim()] = (s.querySelector('.widget-readout') || {}).textContent || '';
+}
+return {text: html.find(t => t.includes('precision')) || '', sliders: sliders,
+        src: box.querySelector('.widget-image').src};
+"""
+
+
+def _explorer(driver) -> dict | None:
+    return _js(driver, EXPLORER)
+
+
+def _handle(driver, label: str):
+    from selenium.webdriver.common.by import By
+
+    for s in driver.find_elements(By.CSS_SELECTOR, ".widget-slider"):
+        if s.find_element(By.CSS_SELECTOR, ".widget-label").text.strip() == label:
+            return s.find_element(By.CSS_SELECTOR, ".noUi-handle")
+    raise AssertionError(f"no slider labelled {label!r}")
+
+
+def _kernel_says(lab, code: str) -> str:
+    """Run ``code`` in the notebook's kernel through its connection file; its stdout."""
+    from jupyter_client import BlockingKernelClient
+
+    url = f"{lab['base']}/api/sessions?token={lab['token']}"
+    sessions = json.load(urllib.request.urlopen(url, timeout=10))
+    (kernel_id,) = [s["kernel"]["id"] for s in sessions if s["path"].endswith(NOTEBOOK)]
+    client = BlockingKernelClient(connection_file=str(lab["runtime"] / f"kernel-{kernel_id}.json"))
+    client.load_connection_file()
+    client.start_channels()
+    try:
+        client.wait_for_ready(timeout=30)
+        out: list[str] = []
+        reply = client.execute_interactive(
+            code, timeout=900, output_hook=lambda m: out.append(m["content"].get("text", "")))
+        assert reply["content"]["status"] == "ok", reply["content"]
+        return "".join(out)
+    finally:
+        client.stop_channels()
+
+
+def _move(driver, label: str, key: str, presses: int) -> None:
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    handle = _handle(driver, label)
+    driver.execute_script("arguments[0].scrollIntoView({block: 'center'})", handle)
+    ActionChains(driver).click(handle).perform()
+    for _ in range(presses):
+        ActionChains(driver).send_keys(key).perform()
+        time.sleep(0.15)
+
+
+def test_sliders_of_the_explorer_in_a_real_jupyterlab(lab, browser, request):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    d = browser
+    try:
+        d.get(f"{lab['base']}/lab/tree/{NOTEBOOK}?token={lab['token']}")
+        _wait(lambda: _js(d, "return document.querySelectorAll('.jp-CodeCell').length > 5"),
+              90, "the notebook to open")
+        _wait(lambda: "Idle" in _js(d, "return document.body.textContent"), 120,
+              "the kernel to start", d)
+        run_menu = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-MenuBar-item")
+                    if e.text.strip() == "Run"][0]
+        run_menu.click()
+        (run_all,) = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-Menu-item")
+                      if e.text.strip().startswith("Run All Cells")]
+        run_all.click()
+        _wait(lambda: any("*" in p or re.search(r"\d", p) for p in _js(d, CELL_STATE)), 60,
+              "the first cell to start", d)
+        # the kernel answers this request only after every queued cell of Run All
+        _kernel_says(lab, "pass")
+        prompts = _wait(lambda: (p := _js(d, CELL_STATE)) and not any("*" in x for x in p) and p,
+                        60, "the last prompt to update", d)
+        assert all(re.search(r"\d", p) for p in prompts), prompts
+        assert _js(d, ERRORS) == []
+        before = _wait(lambda: _explorer(d), 30, "the explorer to appear")
+        assert "precision" in before["text"], before
+        renders0 = int(_kernel_says(lab, "print(ex.renders)"))
+
+        # λ_th: five key presses, one value each (a short drag)
+        _move(d, "λ_th", Keys.ARROW_LEFT, 5)
+        after = _wait(lambda: (e := _explorer(d))["text"] != before["text"] and e, 60,
+                      "the precision / recall text to follow λ_th", d)
+        assert after["sliders"]["λ_th"] != before["sliders"]["λ_th"]
+        _wait(lambda: _explorer(d)["src"] != before["src"], 60, "a new image", d)
+        shown = _wait(lambda: (e := _explorer(d))["sliders"]["λ_th"] in e["text"] and e, 60,
+                      "the text of the last λ_th value", d)
+
+        # azimuth: the camera turns, the image changes, the metrics stay
+        _move(d, "azimuth", Keys.ARROW_RIGHT, 6)
+        turned = _wait(lambda: (e := _explorer(d))["src"] != shown["src"] and e, 60,
+                       "the image to follow the azimuth", d)
+        assert turned["sliders"]["azimuth"] != shown["sliders"]["azimuth"]
+        # distance: a mouse drag, as a hand does it
+        from selenium.webdriver.common.action_chains import ActionChains
+
+        handle = _handle(d, "distance")
+        drag = ActionChains(d).click_and_hold(handle)
+        for _ in range(6):
+            drag.move_by_offset(10, 0).pause(0.05)
+        drag.release().perform()
+        _wait(lambda: (e := _explorer(d))["sliders"]["distance"] != turned["sliders"]["distance"]
+              and e["src"] != turned["src"], 60, "the image to follow the dragged distance", d)
+        time.sleep(3)  # let the last frames land: the kernel must survive all of them
+        _no_dead_kernel(d)
+
+        # the same kernel, with the explorer it made, is alive and drew the moves
+        said = _kernel_says(lab, "ex.wait(); print(ex.renders, ex.error, "
+                                 "f'{ex.threshold.value:.2f}', ex.azimuth.value)")
+        renders, error, th, az = said.split()
+        assert int(renders) > renders0 and error == "None", said
+        assert th in _explorer(d)["text"], (th, _explorer(d))
+        assert _explorer(d)["sliders"]["azimuth"].startswith(str(int(float(az)))), said
+        assert _js(d, ERRORS) == []
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        d.save_screenshot(str(ARTIFACTS / "explorer_after_moves.png"))  # to look at
+    except BaseException:
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        shot = ARTIFACTS / f"{request.node.name}.png"
+        d.save_screenshot(str(shot))
+        shutil.copy(lab["log"], ARTIFACTS / "lab.log")
+        print(f"screenshot of the failing page: {shot}")
+        raise
