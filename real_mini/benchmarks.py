@@ -334,6 +334,7 @@ def bench_render(repeats: int) -> dict:
     from real_mini.data.taxonomy import SEMANTIC_KITTI
     from real_mini.rendering import Camera, render_points, scan_colors
     from real_mini.rendering.renderer import backend
+    from real_mini.rendering.server import RECYCLE_MB, server
 
     scan = kitti_scan(0)
     pts = resize_scan(scan.points, 120_000, np.random.default_rng(0))
@@ -352,6 +353,12 @@ def bench_render(repeats: int) -> dict:
         first = time.perf_counter() - t0
         out[name] = {"available": True, "first_frame_s": first,
                      "steady_s": summarize(repeat(fn, repeats, warmup=0))}
+        if name == "open3d":  # the child process that renders (rendering/server.py)
+            srv = server()
+            out[name].update(render_process_rss_mb=srv.rss_mb,
+                             render_process_growth_mb=srv.rss_mb - srv.base_rss_mb,
+                             render_processes_started=srv.started,
+                             recycle_limit_mb=RECYCLE_MB)
     return out
 
 
@@ -480,6 +487,12 @@ def markdown(r: dict) -> str:
                         f"{x['first_frame_s']:.2f} s; steady {_fmt(x['steady_s'], ' s', 2)} | "
                         f"<= 1 s | {ref} | "
                         f"{'yes' if x['steady_s']['median'] <= 1 else 'NO'} |")
+            if "render_process_rss_mb" in x:
+                grown, limit = x["render_process_growth_mb"], x["recycle_limit_mb"]
+                rows.append(f"| render process memory after the frames above | "
+                            f"{x['render_process_rss_mb']:.0f} MB (grown {grown:.0f} MB, "
+                            f"{x['render_processes_started']} started) | recycled past "
+                            f"{limit:.0f} MB | - | {'yes' if grown <= limit + 100 else 'NO'} |")
     if "scaling" in r:
         for x in r["scaling"]["inference"]:
             rows.append(f"| scaling: inference at {x['points']:,} pts | "

@@ -132,6 +132,7 @@ class RenderServer:
         self._lock = threading.Lock()
         self._proc: subprocess.Popen | None = None
         self._ready = False  # the child said it has its renderer
+        self._pid = os.getpid()  # a forked copy of this object must not share the pipes
         self._log = None  # the child's stderr, read back when it fails
         self.canvas: tuple[int, int] | None = None  # fixed by the first request
         self.base_rss_mb = 0.0
@@ -210,6 +211,8 @@ class RenderServer:
                "width": width, "height": height, "point_size": float(point_size),
                "background": tuple(int(v) for v in background)}
         with self._lock:
+            if self._pid != os.getpid():  # inherited through fork: start a child of our own
+                self._proc, self._log, self._pid = None, None, os.getpid()
             if self.canvas is None:
                 self.canvas = (width, height)
             if self._proc is None:
