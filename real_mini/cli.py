@@ -207,15 +207,6 @@ def build_parser() -> argparse.ArgumentParser:
 
     switch("--unknown-filter", "pseudo_unknown_filter",
            "incremental: no pseudo label where the teacher flags unknown (Eq. 10; default off)")
-    t.add_argument("--il-synthesis", dest="il_synthesis", choices=("k_syn", "new"),
-                   help="incremental: rescale K_syn objects (Eq. 11, default) or only the new "
-                        "class's (reference code)")
-    switch("--debias-pseudo", "pseudo_debias",
-           "incremental: pseudo labels from the teacher's logits minus the log of its class "
-           "weights (default off)")
-    switch("--calibrate-pseudo", "pseudo_calibrate",
-           "incremental: pseudo labels from the teacher's logits plus per-class offsets "
-           "fitted on the val split, for every teacher, M_o included (default off)")
     switch("--calibrate-il-teacher", "calibrate_il_teacher",
            "incremental: the val-fitted offsets when the teacher is itself an IL model "
            "(from the second step on; default on)")
@@ -227,9 +218,6 @@ def build_parser() -> argparse.ArgumentParser:
     switch("--precise-bn", "precise_bn",
            "closed/upper: recompute the BatchNorm statistics over the train split at the end "
            "(default on)")
-    switch("--soft-pseudo", "pseudo_soft",
-           "incremental: pseudo-labelled points learn the teacher's closed-set distribution, "
-           "not its argmax")
     t.add_argument("--lwf-temperature", dest="lwf_temperature", type=float)
     t.add_argument("--lwf-weight", dest="lwf_weight", type=float)
     t.set_defaults(func=_train)

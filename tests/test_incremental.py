@@ -12,12 +12,10 @@ from real_mini.evaluation.evaluate import il_metrics
 from real_mini.model.network import load_checkpoint
 from real_mini.training import trainer
 from real_mini.training.incremental import (
-    debiased_logits,
     fit_logit_offsets,
     lwf_loss,
     merge_pseudo_labels,
     pseudo_labels,
-    soft_targets,
 )
 from real_mini.training.trainer import TrainConfig, train
 
@@ -42,67 +40,6 @@ def test_lwf_loss_is_zero_for_identical_outputs_and_positive_otherwise():
     assert lwf_loss(a, torch.randn(50, 6)) > 0
 
 
-def test_soft_targets_hold_the_teacher_distribution_on_pseudo_labelled_points_only():
-    teacher = torch.tensor([[2.0, 0.0, 1.0]] * 4)  # closed logits of ids 1..3 (C + k = 3)
-    labels = torch.tensor([1, 3, 4, IGNORE])  # pseudo, pseudo (an earlier novel), new GT, void
-    soft = soft_targets(teacher, labels, num_columns=5)
-    expected = torch.softmax(teacher[0], 0)
-    assert torch.allclose(soft[0, 1:4], expected) and torch.allclose(soft[1, 1:4], expected)
-    assert soft[:2, 0].eq(0).all() and soft[:2, 4].eq(0).all()  # no unknown, no new class
-    assert soft[2:].eq(0).all()  # the new class's GT and void keep their hard labels
-
-
-def test_debiased_logits_give_back_the_unweighted_argmax():
-    # a weighted-CE model's logits are log(p(y|x) w_y) + const per point
-    p = torch.tensor([[0.6, 0.3, 0.1], [0.2, 0.7, 0.1], [0.5, 0.1, 0.4]])
-    w = torch.tensor([1.0, 1.0, 3.0, 5.0])  # model ids 0 (unknown, unused) .. 3
-    logits = torch.log(p * w[1:]) + torch.tensor([[1.0], [-2.0], [0.5]])
-    assert logits.argmax(1).tolist() == [1, 1, 2]  # the weights flip rows 1 and 3
-    debiased = debiased_logits(logits, w)
-    assert debiased.argmax(1).tolist() == p.argmax(1).tolist()
-    assert torch.allclose(torch.softmax(debiased, 1), p, atol=1e-6)
-
-
-def test_checkpoints_store_their_class_weights_and_debiasing_uses_them(nus, tmp_path):
-    from real_mini.training.trainer import teacher_class_weights
-
-    root, out, m_o = nus
-    s1 = _small(root, tmp_path / "s1", "incremental", init=str(m_o), step=1, pseudo_debias=True)
-    _, payload = load_checkpoint(s1)
-    w = torch.tensor(payload["class_weights"])
-    assert len(w) == 1 + NUSCENES_SPLIT.num_old + 1 and (w >= 1).all() and (w > 1).any()
-    # the shift used for its pseudo labels is -log of the teacher's (M_o's) weights
-    w_o = torch.tensor(load_checkpoint(m_o)[1]["class_weights"])
-    np.testing.assert_allclose(payload["pseudo_logit_shift"],
-                               -torch.log(w_o[1:1 + NUSCENES_SPLIT.num_old]).numpy(), rtol=1e-6)
-    # an open-set checkpoint from before the weights were stored: recomputed from its labels
-    cfg = TrainConfig(stage="incremental", data=str(root), out="unused", world="nuscenes",
-                      init=str(m_o), step=1, max_scans=2)
-    data = open_dataset(root, "train")
-    stored = torch.tensor(load_checkpoint(m_o)[1]["class_weights"])
-    legacy = tmp_path / "legacy.pt"
-    raw = torch.load(m_o, weights_only=True)
-    del raw["class_weights"]
-    torch.save(raw, legacy)
-    recomputed = teacher_class_weights(dataclasses.replace(cfg, init=str(legacy)),
-                                       NUSCENES_SPLIT, data, 2)
-    assert torch.allclose(recomputed, stored)
-    # weights of 1 change nothing; the stored weights move some labels off the rare classes
-    teacher, _ = load_checkpoint(m_o)
-    scan = data[0]
-    plain = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0)
-    k = NUSCENES_SPLIT.num_old
-    ones = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0,
-                         logit_shift=debiased_logits(torch.zeros(1, k), torch.ones_like(stored))[0])
-    np.testing.assert_array_equal(plain, ones)
-    fixed = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0,
-                          logit_shift=debiased_logits(torch.zeros(1, k), stored)[0])
-    moved = (fixed != plain) & (plain >= 1)
-    assert moved.any()
-    # a label only moves from a class of larger weight to one of smaller weight
-    assert (stored[plain[moved]] > stored[fixed[moved]]).all()
-
-
 def test_fit_logit_offsets_removes_a_class_bias_and_never_scores_lower():
     rng = np.random.default_rng(0)
     target = rng.integers(0, 3, 3000)
@@ -123,31 +60,20 @@ def _miou(logits, target, b):
                     for c in range(logits.shape[1])])
 
 
-def test_calibrated_pseudo_labels_store_their_offsets_and_refuse_debias_too(nus, tmp_path):
+def test_an_il_teacher_gets_val_fitted_offsets_and_m_o_none(nus, tmp_path):
     root, out, m_o = nus
-    s1 = _small(root, tmp_path / "cal", "incremental", init=str(m_o), step=1,
-                pseudo_calibrate=True)
-    _, payload = load_checkpoint(s1)
-    shift = payload["pseudo_logit_shift"]
-    assert len(shift) == NUSCENES_SPLIT.num_old and all(-2 <= v <= 2 for v in shift)
-    assert any(v != 0 for v in shift)  # else the test below could not tell on from off
     plain = _small(root, tmp_path / "plain", "incremental", init=str(m_o), step=1)
-    # off by default; calibrate_il_teacher (on) leaves M_o, an OSeg model, alone
-    assert load_checkpoint(plain)[1]["pseudo_logit_shift"] is None
+    s1 = load_checkpoint(plain)[1]
+    # calibrate_il_teacher (on) leaves M_o, an OSeg model, alone
+    assert s1["pseudo_logit_shift"] is None and s1["train_config"]["calibrate_il_teacher"]
     # a teacher that already knows a novel class gets one offset per known class
-    s2 = _small(root, tmp_path / "cal2", "incremental", init=str(s1), step=2,
-                pseudo_calibrate=True)
-    assert len(load_checkpoint(s2)[1]["pseudo_logit_shift"]) == NUSCENES_SPLIT.num_old + 1
-    # by default an IL teacher is calibrated: the same offsets as asked for explicitly
-    s1_plain = load_checkpoint(plain)[1]
-    assert s1_plain["train_config"]["calibrate_il_teacher"] is True
-    default = _small(root, tmp_path / "default2", "incremental", init=str(s1), step=2)
-    assert (load_checkpoint(default)[1]["pseudo_logit_shift"]
-            == load_checkpoint(s2)[1]["pseudo_logit_shift"])
-    off = _small(root, tmp_path / "off", "incremental", init=str(s1), step=2,
+    s2 = _small(root, tmp_path / "cal2", "incremental", init=str(plain), step=2)
+    shift = load_checkpoint(s2)[1]["pseudo_logit_shift"]
+    assert len(shift) == NUSCENES_SPLIT.num_old + 1 and all(-2 <= v <= 2 for v in shift)
+    off = _small(root, tmp_path / "off", "incremental", init=str(plain), step=2,
                  calibrate_il_teacher=False)
     assert load_checkpoint(off)[1]["pseudo_logit_shift"] is None
-    # the offsets reach the pseudo labels
+    # offsets reach the pseudo labels
     teacher, _ = load_checkpoint(m_o)
     scan = open_dataset(root, "train")[0]
     shift = torch.zeros(NUSCENES_SPLIT.num_old)
@@ -155,18 +81,12 @@ def test_calibrated_pseudo_labels_store_their_offsets_and_refuse_debias_too(nus,
     shift[int(plain_labels[plain_labels >= 1][0]) - 1] = -100.0  # forbid one predicted class
     moved = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0, logit_shift=shift)
     assert not np.array_equal(moved, plain_labels)
-    for bad in ({"stage": "open", "pseudo_calibrate": True},
-                {"stage": "incremental", "method": "lwf", "pseudo_debias": True},
-                {"stage": "incremental", "pseudo_soft": True, "pseudo_calibrate": True}):
-        with pytest.raises(ConfigError):
-            TrainConfig(data="d", out="o", init="m", **bad)
-    with pytest.raises(ConfigError, match="choose one"):
-        TrainConfig(stage="incremental", data="d", out="o", init="m", pseudo_calibrate=True,
-                    pseudo_debias=True)
+    with pytest.raises(ConfigError, match="syn-at-last-step"):
+        TrainConfig(stage="open", data="d", out="o", init="m", syn_at_last_step=True)
 
 
-def test_calibration_without_a_val_split_is_refused_or_skipped(nus, monkeypatch, tmp_path,
-                                                                capsys):
+def test_calibration_without_a_val_split_is_skipped_and_said(nus, monkeypatch, tmp_path,
+                                                              capsys):
     root, _, m_o = nus
     teacher, _ = load_checkpoint(m_o)
     il_teacher, _ = load_checkpoint(_small(root, tmp_path / "s1", "incremental",
@@ -174,13 +94,10 @@ def test_calibration_without_a_val_split_is_refused_or_skipped(nus, monkeypatch,
     data = open_dataset(root, "train")
     monkeypatch.setattr(trainer, "open_val", lambda cfg: (None, "no split 'val'"))
     cfg = TrainConfig(stage="incremental", data=str(root), out="o", init=str(m_o))
-    assert trainer.pseudo_logit_shift(teacher, cfg, NUSCENES_SPLIT, data, 2) is None
+    assert trainer.pseudo_logit_shift(teacher, cfg) is None
     # the default calibration of an IL teacher is skipped, and says so
-    assert trainer.pseudo_logit_shift(il_teacher, cfg, NUSCENES_SPLIT, data, 2) is None
+    assert trainer.pseudo_logit_shift(il_teacher, cfg) is None
     assert "not calibrated" in capsys.readouterr().out
-    cfg = dataclasses.replace(cfg, pseudo_calibrate=True)
-    with pytest.raises(ConfigError, match="no split 'val'"):
-        trainer.pseudo_logit_shift(teacher, cfg, NUSCENES_SPLIT, data, 2)
     # a step that would have calibrated records that it could not: a val split that
     # appears later makes it stale (data_differences compares None with its fingerprint)
     s2 = _small(root, tmp_path / "s2", "incremental", init=str(tmp_path / "s1" / "model.pt"),
@@ -188,6 +105,17 @@ def test_calibration_without_a_val_split_is_refused_or_skipped(nus, monkeypatch,
     saved = json.loads((s2.parent / trainer.DATA_FINGERPRINT).read_text())
     assert saved["val"] is None and saved["train"] == data.fingerprint()
     assert trainer.data_differences(s2.parent, cfg) == [f"the val split of {root} changed"]
+
+
+def test_a_saved_run_with_a_removed_option_is_the_same_run_only_at_its_inert_value():
+    cfg = TrainConfig(stage="incremental", data="d", out="o", init="m", step=1)
+    saved = json.loads(json.dumps(dataclasses.asdict(cfg)))
+    assert trainer.config_differences(saved, cfg) == []
+    for name, inert in trainer.REMOVED_OPTIONS.items():
+        assert trainer.config_differences({**saved, name: inert}, cfg) == []
+        other = "new" if isinstance(inert, str) else not inert
+        diff = trainer.config_differences({**saved, name: other}, cfg)
+        assert diff and name in diff[0] and "no longer exists" in diff[0]
 
 
 def _small(world, out, stage, **kw):
@@ -304,25 +232,18 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
               str(tmp_path / "o"), "--init", "m.pt", "--unknown-filter", "--no-freeze-bn"])
     cfg = seen["cfg"]
     assert cfg.pseudo_unknown_filter is True and cfg.freeze_bn is False
-    assert cfg.pseudo_soft is False and cfg.p_syn == 0.2
-    assert cfg.pseudo_debias is False and cfg.syn_at_last_step is False
-    assert cfg.pseudo_calibrate is False
+    assert cfg.p_syn == 0.2 and cfg.syn_at_last_step is False
+    assert cfg.calibrate_il_teacher is True
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
-              str(tmp_path / "o"), "--init", "m.pt", "--soft-pseudo"])
-    assert seen["cfg"].pseudo_soft is True
-    cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
-              str(tmp_path / "o"), "--init", "m.pt", "--debias-pseudo", "--syn-at-last-step"])
-    assert seen["cfg"].pseudo_debias is True and seen["cfg"].syn_at_last_step is True
-    cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
-              str(tmp_path / "o"), "--init", "m.pt", "--calibrate-pseudo"])
-    assert seen["cfg"].pseudo_calibrate is True
-    assert seen["cfg"].calibrate_il_teacher is True
+              str(tmp_path / "o"), "--init", "m.pt", "--syn-at-last-step"])
+    assert seen["cfg"].syn_at_last_step is True
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt", "--no-calibrate-il-teacher"])
     assert seen["cfg"].calibrate_il_teacher is False
-    cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
-              str(tmp_path / "o"), "--init", "m.pt", "--no-calibrate-pseudo"])
-    assert seen["cfg"].pseudo_calibrate is False
+    for gone in ("--soft-pseudo", "--debias-pseudo", "--calibrate-pseudo"):  # rejected, deleted
+        with pytest.raises(SystemExit):
+            cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
+                      str(tmp_path / "o"), "--init", "m.pt", gone])
     cli.main(["train", "--stage", "closed", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--no-precise-bn"])
     assert seen["cfg"].precise_bn is False
@@ -330,19 +251,6 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
               str(tmp_path / "o"), "--init", "m.pt"])
     assert seen["cfg"].pseudo_unknown_filter is False and seen["cfg"].freeze_bn is True
     assert seen["cfg"].p_syn == 0.5
-
-
-def test_soft_pseudo_labels_train_and_change_what_is_learned(nus, tmp_path):
-    root, out, m_o = nus
-    hard = _small(root, tmp_path / "hard", "incremental", init=str(m_o), step=1)
-    soft = _small(root, tmp_path / "soft", "incremental", init=str(m_o), step=1,
-                  pseudo_soft=True)
-    a, _ = load_checkpoint(hard)
-    b, p = load_checkpoint(soft)
-    assert p["train_config"]["pseudo_soft"] is True
-    w = "head.normal.weight"
-    assert torch.isfinite(b.state_dict()[w]).all()
-    assert not torch.equal(a.state_dict()[w], b.state_dict()[w])
 
 
 def test_saved_runs_before_syn_at_last_step_stay_reusable_except_at_the_last_step():
@@ -369,7 +277,7 @@ def test_steps_from_m_o_saved_before_calibrate_il_teacher_stay_reusable(nus, tmp
         assert bool(config_differences(saved, cfg)) == stale
 
 
-def test_il_baselines_ignore_the_pseudo_label_fields_and_refuse_soft_labels():
+def test_il_baselines_ignore_the_pseudo_label_fields_and_refuse_il_synthesis():
     from real_mini.training.trainer import config_differences
 
     cfg = TrainConfig(stage="incremental", data="d", out="o", init="m.pt", method="lwf")
@@ -379,9 +287,9 @@ def test_il_baselines_ignore_the_pseudo_label_fields_and_refuse_soft_labels():
     real = TrainConfig(stage="incremental", data="d", out="o", init="m.pt")
     saved_real = {**json.loads(json.dumps(dataclasses.asdict(real))), "p_syn": 0.5}
     assert config_differences(saved_real, real) == ["p_syn: 0.5 -> 0.2"]
-    with pytest.raises(ConfigError, match="soft-pseudo"):
+    with pytest.raises(ConfigError, match="syn-at-last-step"):
         TrainConfig(stage="incremental", data="d", out="o", init="m.pt", method="lwf",
-                    pseudo_soft=True)
+                    syn_at_last_step=True)
 
 
 def test_precise_bn_recomputes_the_statistics_as_a_plain_average(nus, tmp_path):
@@ -411,17 +319,14 @@ def test_precise_bn_recomputes_the_statistics_as_a_plain_average(nus, tmp_path):
                            _bn_stats(f)["backbone.stem.0.1.running_mean"])
 
 
-@pytest.mark.parametrize("il_synthesis", ["k_syn", "new"])
-def test_il_synthesis_rescales_k_syn_or_only_the_new_class(nus, il_synthesis):
+def test_il_synthesis_rescales_the_objects_of_k_syn(nus):
     from real_mini.training.trainer import make_sample
 
     root, _, _ = nus
     scans = open_dataset(root, "train")
     split = NUSCENES_SPLIT
     cfg = TrainConfig(stage="incremental", data=str(root), out="unused", world="nuscenes",
-                      init="m.pt", step=1, p_syn=1.0, min_points=1, augment=False,
-                      il_synthesis=il_synthesis)
-    k_syn, new = set(split.model_ids(split.k_syn)), {split.num_old + 1}
+                      init="m.pt", step=1, p_syn=1.0, min_points=1, augment=False)
     rescaled = set()
     for i in range(len(scans)):
         scan = scans[i]
@@ -430,10 +335,7 @@ def test_il_synthesis_rescales_k_syn_or_only_the_new_class(nus, il_synthesis):
         _, labels, syn = make_sample(scan, split, cfg, np.random.default_rng(0), full, known=0)
         assert (labels[syn] == UNKNOWN).all()
         rescaled |= set(np.unique(full[syn]).tolist())
-    want = k_syn if il_synthesis == "k_syn" else new
-    assert rescaled and rescaled <= want
-    with pytest.raises(ConfigError, match="il_synthesis"):
-        TrainConfig(stage="open", data="d", out="o", init="m", il_synthesis="all")
+    assert rescaled and rescaled <= set(split.model_ids(split.k_syn))
 
 
 @pytest.mark.parametrize("keep", [False, True])

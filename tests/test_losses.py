@@ -111,24 +111,3 @@ def test_lovasz_softmax_ignores_void_and_is_differentiable():
     total, parts = closed_loss(logits, model_ids, lovasz=1.0)
     assert math.isclose(parts["loss"], parts["ce"] + parts["lovasz"], rel_tol=1e-6)
     assert math.isclose(parts["lovasz"], loss.item(), rel_tol=1e-6)
-
-
-def test_soft_calibration_is_a_weighted_mean_of_soft_and_hard_cross_entropy():
-    torch.manual_seed(0)
-    logits = torch.randn(5, 4)  # [unk, c1, c2, new]
-    target = torch.tensor([1, 2, 3, IGNORE, 2])
-    soft = torch.zeros(5, 4)
-    soft[0, 1:3] = torch.tensor([0.7, 0.3])  # pseudo-labelled: teacher distribution
-    soft[4, 1:3] = torch.tensor([0.2, 0.8])
-    weight = torch.tensor([1.0, 2.0, 3.0, 5.0])
-    _, l_ori, _ = calibration_loss(logits, target, weight=weight, soft=soft)
-    logp = F.log_softmax(logits, 1)
-    soft_terms = [-(soft[i] * logp[i]).sum() for i in (0, 4)]
-    # the hard points keep their class weight, the soft ones weigh 1
-    hard_terms = [weight[2] * -logp[1, 2], weight[3] * -logp[2, 3]]
-    expected = (sum(soft_terms) + sum(hard_terms)) / (2 + weight[2] + weight[3])
-    assert torch.isclose(l_ori, expected)
-    # without soft rows it is the plain weighted cross-entropy
-    _, plain, _ = calibration_loss(logits, target, weight=weight, soft=torch.zeros(5, 4))
-    _, ref, _ = calibration_loss(logits, target, weight=weight)
-    assert torch.isclose(plain, ref)

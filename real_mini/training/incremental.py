@@ -8,7 +8,7 @@ new classes (which always wins).
 The merged labels then drive the same losses as OSeg (Eq. 11: L_cal + λ_syn
 L_syn), so M_i stays open-set.
 
-Decisions (DESIGN.md Sec. 3):
+Decisions (docs/decisions.md, "Training"):
 
 * pseudo labels are the previous model's closed-set prediction (Eq. 13 with
   Eq. 14) on every point. Two filters are options, both measured and off by
@@ -20,16 +20,10 @@ Decisions (DESIGN.md Sec. 3):
   IL step 1 reached mIoU_old 43.6 / barrier 20 with it, 45.2 / 37 without
   (40-scan val split). The reference code's open-set argmax (Eq. 2) is
   worse still: it left 83 % of the car points without a label;
-* pseudo-labelled points may also learn the teacher's whole closed-set
-  distribution instead of its argmax (:func:`soft_targets`, ``pseudo_soft``);
-  measured worse (the rare old classes fade), kept as an option;
-* the teacher's logits may be corrected for the class weights it was trained with
-  (:func:`debiased_logits`, ``pseudo_debias``); measured worse, an option;
 * **from the second IL step on** (a teacher that learned from pseudo labels
   itself) they are shifted by per-class offsets fitted on the labelled val
   split (:func:`calibration_offsets`, ``calibrate_il_teacher``): the sequential
-  run then climbs at every step. Calibrating M_o too (``pseudo_calibrate``)
-  cost the KITTI world its new class, so that is an option;
+  run then climbs at every step;
 * points that are void in the data set's own annotation stay void;
 * the baselines the reference code lacks: **Finetune** (only the new labels,
   whole network: it forgets), **Feature extraction** (frozen f and old
@@ -91,8 +85,7 @@ def pseudo_labels(
     discovered objects only, :mod:`real_mini.evaluation.discovery`);
     ``unknown_threshold`` is the teacher's λ_th (Eq. 10), None keeps every point;
     ``logit_shift`` (one value per closed-set column) is added to the teacher's
-    closed-set logits first: -log w of :func:`debiased_logits`, or the offsets of
-    :func:`fit_logit_offsets`.
+    closed-set logits first: the offsets of :func:`fit_logit_offsets`.
     """
     out, _, _ = teacher.forward_scan(scan.points, device)
     closed = teacher.logits_closed(out)
@@ -159,9 +152,7 @@ def calibration_offsets(teacher: RealNet, val, split: Split, device: str = "cpu"
     shared): seed 0 35.5, 36.3, 37.2, 37.7 against 35.5, 35.8, 36.0, 35.9
     without; seed 1 35.6, 35.9, 37.1, 37.5 against 35.6, 35.6, 35.9, 35.2.
     Offsets only for the classes learned in IL steps (M_c's kept 0) gained less:
-    36.3 and 35.9 after step 4; offsets for every teacher, M_o included
-    (``pseudo_calibrate``), climbed too (seed 0 35.2, 35.5, 36.2, 36.7; seed 1
-    35.3, 36.1, 37.1, 37.5) but lost the KITTI world's new class at step 1.
+    36.3 and 35.9 after step 4.
     """
     known = teacher.config.num_promoted
     logits, target = [], []
@@ -174,54 +165,10 @@ def calibration_offsets(teacher: RealNet, val, split: Split, device: str = "cpu"
     target = np.concatenate(target)
     if len(target) == 0:
         raise ConfigError("the val split has no labelled point of the teacher's known classes "
-                          "to fit the pseudo-label offsets on (--calibrate-pseudo, "
-                          "--calibrate-il-teacher)")
+                          "to fit the pseudo-label offsets of the IL teacher on "
+                          "(--no-calibrate-il-teacher skips them)")
     b = fit_logit_offsets(torch.cat(logits).numpy(), target)
     return torch.tensor(b, dtype=torch.float32)
-
-
-def debiased_logits(closed: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """Closed-set logits minus log(class weight): the teacher's unweighted posterior.
-
-    A model trained with class-weighted cross-entropy learns p(y | x) · w_y up to
-    normalisation, so its argmax leans toward the rare classes (as the weights
-    intend, for its own predictions). Used as pseudo labels, that lean is learned
-    again under the student's own weights and grows at every IL step. Subtracting
-    log w_y (logit adjustment, Menon et al., ICLR 2021) gives back the argmax of
-    p(y | x). Why it was tried: on the nuScenes world the step-1 model labelled more
-    than four times as many train points barrier as there are (precision 16 %).
-    Measured worse over the sequential run (mIoU 33.6 vs 35.9 after 4 steps): the
-    rare classes lose their pseudo labels altogether (bus, motorcycle, pedestrian and
-    barrier fell to 0), so it is an option (``pseudo_debias``), off by default.
-    ``weights`` is indexed by model id (entry 0, the unknown, unused).
-    """
-    w = weights.to(closed.device, closed.dtype)[1 : 1 + closed.shape[1]]
-    return closed - torch.log(w)
-
-
-def soft_targets(teacher_closed: torch.Tensor, labels: torch.Tensor, num_columns: int
-                 ) -> torch.Tensor:
-    """Soft pseudo labels: the teacher's closed-set softmax on its pseudo-labelled points.
-
-    ``teacher_closed`` (N, C + k) are the previous model's closed-set logits
-    (model ids 1..C+k), ``labels`` the merged labels of Eq. 12. Rows of points
-    labelled with one of the teacher's classes hold its distribution in
-    columns 1..C+k of the student's ``num_columns`` (unknown first, the new
-    classes last, both 0); every other row is 0 (its hard label applies).
-
-    Why: a hard pseudo label is the argmax of a teacher trained with class
-    weights, so it already leans toward the rare classes; weighting it again
-    leans further at every step (measured on the nuScenes world: car points
-    predicted motorcycle or pedestrian 3.8 % of the time by M_o, 14.7 % after
-    step 1), and dropping the weights instead starves the rare classes. The
-    teacher's distribution, unweighted, keeps its decisions where they were.
-    """
-    k = teacher_closed.shape[1]
-    out = torch.zeros(len(labels), num_columns, dtype=teacher_closed.dtype,
-                      device=teacher_closed.device)
-    pseudo = (labels >= 1) & (labels <= k)
-    out[pseudo, 1 : 1 + k] = F.softmax(teacher_closed[pseudo], 1)
-    return out
 
 
 def lwf_loss(

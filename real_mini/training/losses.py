@@ -28,7 +28,7 @@ def synthesis_loss(logits: torch.Tensor, syn_mask: torch.Tensor) -> torch.Tensor
 
 def calibration_loss(
     logits: torch.Tensor, target: torch.Tensor, lambda_cal: float = 0.1,
-    weight: torch.Tensor | None = None, soft: torch.Tensor | None = None,
+    weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Eq. 5-7: L_cal = CE(M(P_nm), Y_nm) + λ_cal · CE(M(P_nm) \\ Y_nm, 0).
 
@@ -38,10 +38,6 @@ def calibration_loss(
     void, not synthesized/unknown) take part. ``weight`` (per model id) are
     class weights of the L_ori term, as in the closed-set training; the L_uk
     term always targets the unknown and stays unweighted. Returns (L_cal, L_ori, L_uk).
-
-    ``soft`` (N, K) turns L_ori into a cross-entropy toward a distribution on
-    the points whose row sums to 1 (soft pseudo labels of IL, :func:`soft_targets`):
-    those points take weight 1, the others their class weight, one weighted mean.
     """
     known = (target != IGNORE) & (target != UNKNOWN)
     if not known.any():
@@ -49,16 +45,7 @@ def calibration_loss(
         return zero, zero, zero
     lg, tg = logits[known], target[known]
     w = None if weight is None else weight[: lg.shape[1]]
-    if soft is None:
-        l_ori = F.cross_entropy(lg, tg, weight=w)
-    else:
-        sk = soft[known]
-        is_soft = sk.sum(1) > 0.5
-        per_point = torch.where(is_soft, -(sk * F.log_softmax(lg, 1)).sum(1),
-                                F.cross_entropy(lg, tg, reduction="none"))
-        pw = torch.ones_like(per_point) if w is None else w[tg]
-        pw = torch.where(is_soft, torch.ones_like(pw), pw)
-        l_ori = (pw * per_point).sum() / pw.sum()
+    l_ori = F.cross_entropy(lg, tg, weight=w)
     removed = lg.scatter(1, tg[:, None], float("-inf"))
     l_uk = F.cross_entropy(removed, torch.full_like(tg, UNKNOWN))
     return l_ori + lambda_cal * l_uk, l_ori, l_uk
@@ -71,7 +58,6 @@ def oseg_loss(
     lambda_cal: float = 0.1,
     lambda_syn: float = 1.0,
     weight: torch.Tensor | None = None,
-    soft: torch.Tensor | None = None,
     lovasz: float = 0.0,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Eq. 8 (and Eq. 11 for IL with pseudo labels): L = L_cal + λ_syn · L_syn.
@@ -81,7 +67,7 @@ def oseg_loss(
     weight x Lovász-softmax over the closed-set columns (Eq. 14's prediction)
     of the known points, the term Cylinder3D adds to its CE.
     """
-    l_cal, l_ori, l_uk = calibration_loss(logits, target, lambda_cal, weight, soft)
+    l_cal, l_ori, l_uk = calibration_loss(logits, target, lambda_cal, weight)
     l_syn = synthesis_loss(logits, syn_mask)
     total = l_cal + lambda_syn * l_syn
     parts = {"loss": 0.0, "l_ori": l_ori.item(), "l_uk": l_uk.item(), "l_syn": l_syn.item()}

@@ -54,11 +54,9 @@ from real_mini.model.network import (
 from real_mini.training.incremental import (
     IL_METHODS,
     calibration_offsets,
-    debiased_logits,
     freeze_for_feature_extraction,
     lwf_loss,
     pseudo_labels,
-    soft_targets,
 )
 from real_mini.training.losses import class_weights, closed_loss, oseg_loss
 from real_mini.training.synthesis import synthesize_unknowns
@@ -103,20 +101,10 @@ class TrainConfig:
     novel_labels: str | None = None  # .npz of per-scan new-class labels replacing the GT
     # drop pseudo labels the teacher flags unknown (Eq. 10): off, see docs/decisions.md
     pseudo_unknown_filter: bool = False
-    # pseudo-labelled points learn the teacher's closed-set distribution instead of its argmax
-    pseudo_soft: bool = False
-    # pseudo labels from the teacher's logits corrected for its class weights (debiased_logits)
-    pseudo_debias: bool = False
-    # pseudo labels from the teacher's logits + per-class offsets fitted on val (max mIoU,
-    # fit_logit_offsets) for every teacher, M_o included: off, it cost the new class on KITTI
-    pseudo_calibrate: bool = False
-    # the same offsets, but only when the teacher is itself an IL model, trained on pseudo
-    # labels (calibration_offsets): from the second sequential step on; a step from M_o
-    # is unchanged
+    # per-class offsets fitted on val (max mIoU, fit_logit_offsets) added to the teacher's
+    # logits before they become pseudo labels, when the teacher is itself an IL model
+    # (calibration_offsets): from the second sequential step on; a step from M_o is unchanged
     calibrate_il_teacher: bool = True
-    # incremental: rescale the objects of K_syn (Eq. 11 as written) or only those of the
-    # step's new classes (the reference code's choice; it also lowers p_syn to 0.2) into unknowns
-    il_synthesis: str = "k_syn"
     # incremental: L_syn also at the step that leaves no novel class unknown (K_rn empty).
     # Off: the synthesized unknowns then have no class to stand for and cost the new class
     # (measured on 40-scan val worlds: KITTI 18 + 1 at 16 epochs, mIoU_novel 21.7 without vs
@@ -146,21 +134,10 @@ class TrainConfig:
         if self.lovasz < 0:
             raise ConfigError(f"lovasz must be >= 0, got {self.lovasz}")
         il_real = self.stage == "incremental" and self.method == "real"
-        for name, flag in (("pseudo_soft", "soft-pseudo"), ("pseudo_debias", "debias-pseudo"),
-                           ("pseudo_calibrate", "calibrate-pseudo"),
-                           ("syn_at_last_step", "syn-at-last-step")):
-            if getattr(self, name) and not il_real:
-                raise ConfigError(f"{name} (--{flag}) applies to --stage incremental --method "
-                                  "real only (the other stages and the baselines have no "
-                                  "pseudo labels or IL synthesis)")
-        if self.pseudo_soft and (self.pseudo_debias or self.pseudo_calibrate):
-            raise ConfigError("soft pseudo labels use the teacher's own distribution; they do "
-                              "not combine with --debias-pseudo / --calibrate-pseudo")
-        if self.pseudo_debias and self.pseudo_calibrate:
-            raise ConfigError("pseudo_debias and pseudo_calibrate both shift the teacher's "
-                              "logits; choose one (--debias-pseudo or --calibrate-pseudo)")
-        if self.il_synthesis not in ("k_syn", "new"):
-            raise ConfigError(f"il_synthesis {self.il_synthesis!r} unknown; use k_syn or new")
+        if self.syn_at_last_step and not il_real:
+            raise ConfigError("syn_at_last_step (--syn-at-last-step) applies to --stage "
+                              "incremental --method real only (the other stages and the "
+                              "baselines have no IL synthesis)")
         if self.synthesis not in ("plain", "ground", "none"):
             raise ConfigError(f"synthesis {self.synthesis!r} unknown; use plain, ground or none")
 
@@ -193,22 +170,24 @@ DATA_FINGERPRINT = "data_fingerprint.json"
 #: its key for the digest of the ``novel_labels`` file an IL step learned from
 NOVEL_LABELS = "novel_labels"
 #: fields added after runs were already saved, with the behaviour those runs had
-LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "il_synthesis": "k_syn",
-                   "lovasz": 0.0, "pseudo_soft": False, "precise_bn": False,
-                   "syn_at_last_step": True, "pseudo_debias": False,
-                   "pseudo_calibrate": False, "calibrate_il_teacher": False}
+LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "lovasz": 0.0,
+                   "precise_bn": False, "syn_at_last_step": True,
+                   "calibrate_il_teacher": False}
+#: options that were measured, rejected and deleted (docs/decisions.md, "Tried and
+#: rejected"), with the value that left a run as it is now: a saved run that had them
+#: there is the same run, any other value is not
+REMOVED_OPTIONS = {"pseudo_soft": False, "pseudo_debias": False, "pseudo_calibrate": False,
+                   "il_synthesis": "k_syn"}
 #: fields that change where or how fast a run trains, not what it learns
 RUNTIME_FIELDS = {"resume", "threads", "device", "out"}
 #: of those new fields, the ones a stage never reads
-_IL_ONLY = {"il_synthesis", "pseudo_soft", "syn_at_last_step", "pseudo_debias",
-            "pseudo_calibrate", "calibrate_il_teacher"}
+_IL_ONLY = {"syn_at_last_step", "calibrate_il_teacher"}
 UNUSED_BY_STAGE = {"closed": {"freeze_bn"} | _IL_ONLY,
                    "upper": {"freeze_bn"} | _IL_ONLY,
                    "open": {"precise_bn"} | _IL_ONLY,
                    "incremental": {"precise_bn"}}
 #: what the IL baselines never read: they have no pseudo labels and no synthesis
-UNUSED_BY_IL_BASELINES = {"pseudo_unknown_filter", "pseudo_soft", "il_synthesis", "p_syn",
-                          "syn_at_last_step", "pseudo_debias", "pseudo_calibrate",
+UNUSED_BY_IL_BASELINES = {"pseudo_unknown_filter", "p_syn", "syn_at_last_step",
                           "calibrate_il_teacher"}
 
 
@@ -216,6 +195,10 @@ def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
     """The fields (``name: saved -> now``) in which a saved run's config differs from ``cfg``."""
     now = json.loads(json.dumps(asdict(cfg)))
     old = {**LEGACY_DEFAULTS, **saved}
+    gone = [f"{k}: {old.pop(k)!r} (an option that no longer exists)"
+            for k, inert in REMOVED_OPTIONS.items() if k in old and old[k] != inert]
+    for k in REMOVED_OPTIONS:
+        old.pop(k, None)
     ignore = RUNTIME_FIELDS | UNUSED_BY_STAGE.get(cfg.stage, set())
     if cfg.stage == "incremental" and cfg.method != "real":
         ignore = ignore | UNUSED_BY_IL_BASELINES
@@ -224,14 +207,14 @@ def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
     if "calibrate_il_teacher" not in ignore and not _init_is_il_model(cfg):
         ignore = ignore | {"calibrate_il_teacher"}  # read only for an IL teacher
     keys = sorted((set(old) | set(now)) - ignore)
-    return [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys if old.get(k) != now.get(k)]
+    return gone + [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys
+                   if old.get(k) != now.get(k)]
 
 
 def _calibrates(cfg: TrainConfig, known: int) -> bool:
     """Whether the pseudo labels of a teacher that knows ``known`` novel classes get
-    val-fitted offsets (unless ``pseudo_debias`` shifts them instead)."""
-    return cfg.pseudo_calibrate or (cfg.calibrate_il_teacher and known > 0
-                                    and not cfg.pseudo_soft)
+    val-fitted offsets."""
+    return cfg.calibrate_il_teacher and known > 0
 
 
 def _wants_val(cfg: TrainConfig, known: int) -> bool:
@@ -239,7 +222,7 @@ def _wants_val(cfg: TrainConfig, known: int) -> bool:
     the val split (λ_th of the unknown filter, or the offsets of a calibrated teacher)."""
     if cfg.stage != "incremental" or cfg.method != "real":
         return False
-    return cfg.pseudo_unknown_filter or (_calibrates(cfg, known) and not cfg.pseudo_debias)
+    return cfg.pseudo_unknown_filter or _calibrates(cfg, known)
 
 
 def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
@@ -259,7 +242,7 @@ def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
             payload = read_checkpoint(Path(run) / "model.pt")
         except CheckpointError as e:
             return [f"{run}/model.pt unreadable ({e})"]
-        debias = payload.get("train_config", {}).get("pseudo_debias", False)
+        debias = payload.get("train_config", {}).get("pseudo_debias", False)  # removed option
         read_val = payload.get("teacher_threshold") is not None or (
             payload.get("pseudo_logit_shift") is not None and not debias)
         return ["it read the val split before runs kept data fingerprints"] if read_val else []
@@ -379,8 +362,6 @@ def make_sample(
                                          and (cfg.step < len(split.novel) or cfg.syn_at_last_step))
     if synthesize and cfg.synthesis != "none" and scan.instance is not None:
         ids = split.model_ids(split.k_syn)
-        if cfg.stage == "incremental" and cfg.il_synthesis == "new":
-            ids = split.model_ids(split.novel[known : cfg.step])
         res = synthesize_unknowns(
             points, labels, scan.instance, ids, rng,
             p_syn=cfg.p_syn, min_points=cfg.min_points, mode=cfg.synthesis,
@@ -406,12 +387,7 @@ def stage_loss(cfg: TrainConfig, model: RealNet, teacher: RealNet | None, out_h,
     """The loss of each stage and IL method (Eq. 8 / Eq. 11, CE, or CE + distillation)."""
     if cfg.stage == "open" or (cfg.stage == "incremental" and cfg.method == "real"):
         logits = model.logits_open(out_h)
-        soft = None
-        if cfg.stage == "incremental" and cfg.pseudo_soft:
-            with torch.no_grad():
-                old = teacher.logits_closed(teacher(points, batch, batch_size))
-            soft = soft_targets(old, labels, logits.shape[1])
-        return oseg_loss(logits, labels, syn, cfg.lambda_cal, cfg.lambda_syn, weight, soft,
+        return oseg_loss(logits, labels, syn, cfg.lambda_cal, cfg.lambda_syn, weight,
                          cfg.lovasz)
     closed = model.logits_closed(out_h)
     loss, parts = closed_loss(closed, labels, weight, cfg.lovasz)
@@ -446,51 +422,18 @@ def teacher_threshold(teacher: RealNet, cfg: TrainConfig, split: Split) -> float
     return pick_model_threshold(teacher, val, split, cfg.device)
 
 
-def teacher_class_weights(cfg: TrainConfig, split: Split, data: LidarDataset, n_scans: int
-                          ) -> torch.Tensor | None:
-    """The class weights (per model id) the IL teacher ``cfg.init`` was trained with.
-
-    Stored in checkpoints since the weights are used for debiased pseudo labels;
-    for an older open-set checkpoint they are recomputed from the closed-set
-    labels of this data set's train scans (what its OSeg stage weighted with).
-    None when the teacher was trained unweighted or they cannot be known.
-    """
-    payload = read_checkpoint(cfg.init)
-    if "class_weights" in payload:
-        w = payload["class_weights"]
-        return None if w is None else torch.tensor(w, dtype=torch.float32)
-    power = payload.get("train_config", {}).get("class_weight_power", cfg.class_weight_power)
-    if payload["stage"] != "open" or not power:
-        tqdm.write(f"[incremental] {cfg.init} stores no class weights: pseudo labels not "
-                   "debiased")
-        return None
-    labels = [model_labels(data[i], split, "closed") for i in range(n_scans)]
-    return class_weights(labels, 1 + split.num_old, power)
-
-
-def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split, data: LidarDataset,
-                       n_scans: int) -> torch.Tensor | None:
+def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig) -> torch.Tensor | None:
     """What is added to the teacher's closed-set logits before they become pseudo labels:
-    -log(class weights) (``pseudo_debias``), val-fitted offsets for every class
-    (``pseudo_calibrate``) or, by default, only for a teacher that is itself an IL
-    model (``calibrate_il_teacher``), or None."""
-    if cfg.pseudo_debias:
-        w = teacher_class_weights(cfg, split, data, n_scans)
-        if w is None:
-            return None
-        k = split.num_old + teacher.config.num_promoted
-        return debiased_logits(torch.zeros(1, k), w)[0]
+    val-fitted offsets for a teacher that is itself an IL model (``calibrate_il_teacher``),
+    or None."""
     if not _calibrates(cfg, teacher.config.num_promoted):  # M_o has promoted no RC yet
         return None
     val, why = open_val(cfg)
     if val is None:
-        if cfg.pseudo_calibrate:
-            raise ConfigError(f"--calibrate-pseudo fits the teacher on the labelled val split "
-                              f"of {cfg.data}, which cannot be read ({why})")
         tqdm.write(f"[incremental] no val split ({why}): pseudo labels of the IL teacher not "
                    "calibrated")
         return None
-    return calibration_offsets(teacher, val, split, cfg.device)
+    return calibration_offsets(teacher, val, _split_for(cfg), cfg.device)
 
 
 def broadcast_from_rank0(value: torch.Tensor | None, device: str) -> torch.Tensor | None:
@@ -645,7 +588,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     if cfg.stage == "incremental" and cfg.method == "real":
         th = teacher_threshold(teacher, cfg, split) if cfg.pseudo_unknown_filter else None
         meta_extra["teacher_threshold"] = th
-        shift = broadcast_from_rank0(pseudo_logit_shift(teacher, cfg, split, data, n_scans),
+        shift = broadcast_from_rank0(pseudo_logit_shift(teacher, cfg),
                                      cfg.device)
         meta_extra["pseudo_logit_shift"] = None if shift is None else shift.tolist()
         if _wants_val(cfg, known):  # None: unreadable, so a val split added later retrains it
@@ -671,7 +614,6 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
                                   np.random.default_rng(0), known=known)[1]
                       for i in range(n_scans)]
         weight = class_weights(labels_all, num_ids, cfg.class_weight_power).to(cfg.device)
-    # stored for the next IL step's --debias-pseudo (debiased_logits)
     meta_extra["class_weights"] = None if weight is None else weight.cpu().tolist()
     start = 0
     last = out / "last.pt"
