@@ -1,4 +1,4 @@
-"""Benchmarks against the budgets of DESIGN.md Sec. 6 (``real-mini bench``).
+"""Benchmarks against the speed and memory budgets of the project (``real-mini bench``).
 
 Every measurement is repeated; we report the median and the spread (min, max
 and the interquartile range) next to its budget and next to a reference
@@ -39,7 +39,7 @@ import numpy as np
 
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 
-#: DESIGN.md Sec. 6 (2 CPU cores, no GPU).
+#: the budgets of the product brief, on 2 CPU cores and no GPU (benchmarks/README.md)
 BUDGETS = {
     "synthesis_ms": 1.0,  # <= 1 ms per 120k-point scan
     "generation_scans_per_s": 20.0,  # >= 20 scans/s

@@ -1,4 +1,4 @@
-"""Synthetic worlds and the LiDAR model (DESIGN.md Sec. 4)."""
+"""Synthetic worlds and the LiDAR model."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Write a synthetic world to disk in its real data set's format (DESIGN.md Sec. 4).
+"""Write a synthetic world to disk in its real data set's format.
 
 The KITTI-like world is written in the SemanticKITTI layout (one sequence per
 split: train ``00``, val ``01``, test ``02``), the nuScenes-like world in the

@@ -1,6 +1,6 @@
 """How real do the synthetic worlds look? Scan statistics and a comparison table.
 
-Used to tune the worlds of DESIGN.md Sec. 4 against the real SemanticKITTI
+Used to tune the synthetic worlds against the real SemanticKITTI
 scans in ``../shared/real_scans`` (class shares, range, rings, remission).
 """
 

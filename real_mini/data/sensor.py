@@ -1,4 +1,4 @@
-"""Spinning-LiDAR model ray-cast with Open3D (DESIGN.md Sec. 4).
+"""Spinning-LiDAR model ray-cast with Open3D.
 
 The sensor casts one ray per (beam, azimuth step) in a single
 ``RaycastingScene.cast_rays`` call and turns the hits into a real-looking scan:

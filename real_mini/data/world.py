@@ -1,4 +1,4 @@
-"""Procedural street worlds ray-cast by a spinning LiDAR (DESIGN.md Sec. 4).
+"""Procedural street worlds ray-cast by a spinning LiDAR.
 
 A scene is a straight street (optionally with a crossing) whose sides hold
 parking strips, curbs, sidewalks, terrain, buildings, fences and vegetation,

@@ -6,7 +6,7 @@ with probability 1/2); their points become the unknown class. Vectorised over
 instances: only the K_syn points are touched, so a 120k-point scan costs well
 under a millisecond.
 
-Decisions against the reference code (see DESIGN.md Sec. 3):
+Decisions against the reference code (docs/decisions.md, "Training"):
 
 * instances are selected by their full-width instance id (the reference
   truncated ids to 8 bits, which merges objects);
