@@ -1,13 +1,11 @@
 import numpy as np
 
+from real_mini.data.labels import labels_fingerprint, load_labels, save_labels
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import IGNORE, NUSCENES_SPLIT
 from real_mini.evaluation.discovery import (
     discover_unknowns,
     discovery_recall,
-    labels_fingerprint,
-    load_labels,
-    save_labels,
     simulate_annotator,
 )
 

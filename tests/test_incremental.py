@@ -10,7 +10,7 @@ from real_mini.data.taxonomy import IGNORE, NUSCENES_SPLIT, UNKNOWN
 from real_mini.errors import ConfigError
 from real_mini.evaluation.evaluate import il_metrics
 from real_mini.model.network import load_checkpoint
-from real_mini.training import trainer
+from real_mini.training import runs, trainer
 from real_mini.training.incremental import (
     fit_logit_offsets,
     lwf_loss,
@@ -99,23 +99,14 @@ def test_calibration_without_a_val_split_is_skipped_and_said(nus, monkeypatch, t
     assert trainer.pseudo_logit_shift(il_teacher, cfg) is None
     assert "not calibrated" in capsys.readouterr().out
     # a step that would have calibrated records that it could not: a val split that
-    # appears later makes it stale (data_differences compares None with its fingerprint)
-    s2 = _small(root, tmp_path / "s2", "incremental", init=str(tmp_path / "s1" / "model.pt"),
-                step=2)
-    saved = json.loads((s2.parent / trainer.DATA_FINGERPRINT).read_text())
-    assert saved["val"] is None and saved["train"] == data.fingerprint()
-    assert trainer.data_differences(s2.parent, cfg) == [f"the val split of {root} changed"]
-
-
-def test_a_saved_run_with_a_removed_option_is_the_same_run_only_at_its_inert_value():
-    cfg = TrainConfig(stage="incremental", data="d", out="o", init="m", step=1)
-    saved = json.loads(json.dumps(dataclasses.asdict(cfg)))
-    assert trainer.config_differences(saved, cfg) == []
-    for name, inert in trainer.REMOVED_OPTIONS.items():
-        assert trainer.config_differences({**saved, name: inert}, cfg) == []
-        other = "new" if isinstance(inert, str) else not inert
-        diff = trainer.config_differences({**saved, name: other}, cfg)
-        assert diff and name in diff[0] and "no longer exists" in diff[0]
+    # appears later makes it stale (its saved fingerprint None differs from the split's)
+    s1 = str(tmp_path / "s1" / "model.pt")
+    s2 = _small(root, tmp_path / "s2", "incremental", init=s1, step=2)
+    saved = runs.saved_inputs(s2.parent)
+    assert saved["data"]["val"] is None and saved["data"]["train"] == data.fingerprint()
+    cfg2 = TrainConfig(stage="incremental", data=str(root), out=str(s2.parent),
+                       world="nuscenes", epochs=1, max_scans=2, model=SMALL, init=s1, step=2)
+    assert runs.differences(saved, cfg2) == [f"the val split of {root} changed"]
 
 
 def _small(world, out, stage, **kw):
@@ -253,40 +244,7 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
     assert seen["cfg"].p_syn == 0.5
 
 
-def test_saved_runs_before_syn_at_last_step_stay_reusable_except_at_the_last_step():
-    from real_mini.training.trainer import config_differences
-
-    for step, stale in ((3, False), (4, True)):  # nuScenes: 4 novel classes
-        cfg = TrainConfig(stage="incremental", data="d", out="o", init="m.pt",
-                          world="nuscenes", step=step)
-        saved = json.loads(json.dumps(dataclasses.asdict(cfg)))
-        del saved["syn_at_last_step"]  # a run saved before the field: it synthesized always
-        assert bool(config_differences(saved, cfg)) == stale
-
-
-def test_steps_from_m_o_saved_before_calibrate_il_teacher_stay_reusable(nus, tmp_path):
-    from real_mini.training.trainer import config_differences
-
-    root, _, m_o = nus
-    s1 = _small(root, tmp_path / "s1", "incremental", init=str(m_o), step=1)
-    for init, stale in ((m_o, False), (s1, True)):  # M_o is never calibrated by default
-        cfg = TrainConfig(stage="incremental", data=str(root), out="o", init=str(init),
-                          world="nuscenes", step=2)
-        saved = json.loads(json.dumps(dataclasses.asdict(cfg)))
-        del saved["calibrate_il_teacher"]  # saved before the field: plain pseudo labels
-        assert bool(config_differences(saved, cfg)) == stale
-
-
-def test_il_baselines_ignore_the_pseudo_label_fields_and_refuse_il_synthesis():
-    from real_mini.training.trainer import config_differences
-
-    cfg = TrainConfig(stage="incremental", data="d", out="o", init="m.pt", method="lwf")
-    saved = {**json.loads(json.dumps(dataclasses.asdict(cfg))), "p_syn": 0.5,
-             "pseudo_unknown_filter": True}
-    assert config_differences(saved, cfg) == []  # a saved LwF run stays reusable
-    real = TrainConfig(stage="incremental", data="d", out="o", init="m.pt")
-    saved_real = {**json.loads(json.dumps(dataclasses.asdict(real))), "p_syn": 0.5}
-    assert config_differences(saved_real, real) == ["p_syn: 0.5 -> 0.2"]
+def test_il_baselines_refuse_il_synthesis():
     with pytest.raises(ConfigError, match="syn-at-last-step"):
         TrainConfig(stage="incremental", data="d", out="o", init="m.pt", method="lwf",
                     syn_at_last_step=True)
@@ -397,9 +355,8 @@ def test_reused_runs_must_come_from_the_same_data(nus, tmp_path):
 
     s1 = train_or_reuse(cfg("s1", m_o, 1))
     s2 = train_or_reuse(cfg("s2", s1, 2))  # its teacher is an IL model: offsets from val
-    assert set(json.loads((s1.parent / trainer.DATA_FINGERPRINT).read_text())) == {"train"}
-    assert set(json.loads((s2.parent / trainer.DATA_FINGERPRINT).read_text())) == {"train",
-                                                                                    "val"}
+    assert set(runs.saved_inputs(s1.parent)["data"]) == {"train"}
+    assert set(runs.saved_inputs(s2.parent)["data"]) == {"train", "val"}
     # the same world generated with a larger val split: the train scans are the same ones
     generate_world("nuscenes", world, {"train": 2, "val": 2, "test": 1}, seed=1,
                    progress=False, force=True)
@@ -413,15 +370,9 @@ def test_reused_runs_must_come_from_the_same_data(nus, tmp_path):
                    progress=False, force=True)
     with pytest.raises(ConfigError, match="train split .* changed"):
         train_or_reuse(cfg("s1", m_o, 1))
-    # a run saved before fingerprints existed: reused unless it read val
-    for run in (s1, s2):
-        (run.parent / trainer.DATA_FINGERPRINT).unlink()
-    assert trainer.data_differences(s1.parent, cfg("s1", m_o, 1)) == []
-    assert "before runs kept data fingerprints" in trainer.data_differences(s2.parent,
-                                                                          cfg("s2", s1, 2))[0]
     # a run killed and resumed on other data would mix two data sets: refused
     (s2.parent / "model.pt").unlink()
-    with pytest.raises(ConfigError, match="split it read changed"):
+    with pytest.raises(ConfigError, match="val split .* changed"):
         train(dataclasses.replace(cfg("s2", s1, 2), resume=True))
 
 
@@ -431,8 +382,8 @@ def test_runs_on_discovered_labels_are_reused_only_with_the_same_labels(nus, tmp
     bytes change with the order and time it was written)."""
     import shutil
 
+    from real_mini.data.labels import save_labels
     from real_mini.errors import ResumeMismatch
-    from real_mini.evaluation.discovery import save_labels
     from real_mini.experiments.oseg import train_or_reuse
 
     root, _, m_o = nus
@@ -460,11 +411,8 @@ def test_runs_on_discovered_labels_are_reused_only_with_the_same_labels(nus, tmp
     shutil.copytree(run.parent, tmp_path / "cut")
     (tmp_path / "cut" / "model.pt").unlink()
     cut = dataclasses.replace(cfg, out=str(tmp_path / "cut"))
-    with pytest.raises(ResumeMismatch, match="novel labels it read changed"):
+    with pytest.raises(ResumeMismatch, match="novel labels of .* changed"):
         train_or_reuse(cut)
     assert (tmp_path / "cut" / "last.pt").exists()
     fresh = train_or_reuse(cut, force=True)
-    assert json.loads((fresh.parent / trainer.DATA_FINGERPRINT).read_text())[
-        trainer.NOVEL_LABELS] == trainer._labels_digest(str(path))
-    (run.parent / trainer.DATA_FINGERPRINT).unlink()  # a run saved before labels had one
-    assert "no fingerprint of its novel labels" in trainer.data_differences(run.parent, cfg)[0]
+    assert runs.saved_inputs(fresh.parent)["data"][runs.NOVEL_LABELS] == runs.labels_digest(path)

@@ -130,9 +130,53 @@ def test_finished_runs_are_reused_and_never_silently_replaced(tiny_world, tmp_pa
     stamp = path.stat().st_mtime_ns
     assert train_or_reuse(cfg) == path and path.stat().st_mtime_ns == stamp
     other = TrainConfig(**{**cfg.__dict__, "lr": 0.5})
-    with pytest.raises(ConfigError, match="another config"):
+    with pytest.raises(ConfigError, match=r"other inputs \(lr: None -> 0.5\)"):
         train_or_reuse(other)
     assert path.stat().st_mtime_ns == stamp
+    # where and how fast it trains is not what it learns: same key
+    assert train_or_reuse(TrainConfig(**{**cfg.__dict__, "threads": 1})) == path
+    assert path.stat().st_mtime_ns == stamp
+
+
+def test_run_key_names_every_input_that_changed(tiny_world, tmp_path):
+    """Same inputs reuse; a changed config, init checkpoint or data split is named."""
+    from real_mini.errors import ConfigError
+    from real_mini.experiments.oseg import train_or_reuse
+    from real_mini.model.network import load_checkpoint
+    from real_mini.training import runs
+
+    closed = train_or_reuse(TrainConfig(stage="closed", data=str(tiny_world),
+                                        out=str(tmp_path / "c"), epochs=1, max_scans=1,
+                                        model=SMALL))
+    opened = TrainConfig(stage="open", data=str(tiny_world), out=str(tmp_path / "o"),
+                         init=str(closed), epochs=1, max_scans=1)
+    m_o = train_or_reuse(opened)
+    saved = runs.saved_inputs(m_o.parent)
+    assert runs.differences(saved, opened) == []
+    assert saved == load_checkpoint(m_o)[1]["run_inputs"]
+    assert len(runs.run_key(saved)) == 16 and runs.run_key(saved) == runs.run_key(dict(saved))
+    # the init checkpoint: its bytes, not its time stamp
+    import os
+
+    os.utime(closed, (1, 1))
+    assert runs.differences(saved, opened) == []
+    original = closed.read_bytes()
+    closed.write_bytes(original + b"\0")
+    assert runs.differences(saved, opened) == [f"the --init checkpoint {closed} changed"]
+    with pytest.raises(ConfigError, match="--init checkpoint"):
+        train_or_reuse(opened)
+    closed.write_bytes(original)
+    # a config field, and a split it read
+    assert runs.differences(saved, TrainConfig(**{**opened.__dict__, "lambda_syn": 2.0})) == [
+        "lambda_syn: 1.0 -> 2.0"]
+    elsewhere = TrainConfig(**{**opened.__dict__, "data": str(tmp_path / "gone")})
+    assert f"the train split of {tmp_path / 'gone'} changed" in runs.differences(saved,
+                                                                                elsewhere)
+    # a run with no saved inputs (an older real-mini) is never the same run
+    (m_o.parent / runs.RUN_INPUTS).unlink()
+    assert runs.differences(runs.saved_inputs(m_o.parent), opened) == []  # model.pt has them
+    assert runs.differences(None, opened) == ["it has no run key (written by an older "
+                                              "real-mini)"]
 
 
 def test_resume_with_another_config_is_refused_naming_the_field(tiny_world, tmp_path):
@@ -144,23 +188,8 @@ def test_resume_with_another_config_is_refused_naming_the_field(tiny_world, tmp_
     (tmp_path / "c").mkdir()
     shutil.copy(tmp_path / "a" / "epoch_01.pt", tmp_path / "c" / "last.pt")
     # 1 -> 3 epochs would restore a cosine schedule that already ended at epoch 1
-    with pytest.raises(ConfigError, match=r"epochs: 1 -> 3"):
+    with pytest.raises(ConfigError, match=r"other inputs \(epochs: 1 -> 3"):
         _closed(tiny_world, tmp_path / "c", 3, resume=True)
-
-
-def test_runs_saved_before_a_field_existed_compare_with_their_old_behaviour(tiny_world):
-    from dataclasses import asdict
-
-    from real_mini.training.trainer import config_differences
-
-    closed = TrainConfig(stage="closed", data=str(tiny_world), out="o")
-    saved = {k: v for k, v in asdict(closed).items() if k not in ("freeze_bn", "lovasz")}
-    # closed-set runs never used the new fields: same config, reused ...
-    assert config_differences(saved, closed) == []
-    # ... an open run of that time updated its BatchNorm statistics: not the same run
-    opened = TrainConfig(stage="open", data=str(tiny_world), out="o", init="m.pt")
-    saved = {k: v for k, v in asdict(opened).items() if k != "freeze_bn"}
-    assert config_differences(saved, opened) == ["freeze_bn: False -> True"]
 
 
 def test_lovasz_weight_must_not_be_negative():

@@ -13,9 +13,7 @@
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -104,38 +102,3 @@ def discovery_recall(
     return {"novel_objects": len(all_inst), "found": len(touched & all_inst),
             "objects": len(objects),
             "false_objects": sum(1 for o in objects if not novel[o.indices].mean() >= 0.5)}
-
-
-def save_labels(path: str | Path, labels: dict[str, np.ndarray]) -> Path:
-    """Write per-scan labels (model ids) for ``TrainConfig(novel_labels=path)``, atomically."""
-    from real_mini.data.formats import atomic_path
-
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **{k.replace("/", "__"): v for k, v in labels.items()})
-    return path
-
-
-def load_labels(path: str | Path) -> dict[str, np.ndarray]:
-    import zipfile
-
-    from real_mini.errors import FormatError
-
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k.replace("__", "/"): z[k].astype(np.int64) for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-        raise FormatError(f"{path}: not a real-mini label file ({e})") from e
-
-
-def labels_fingerprint(labels: dict[str, np.ndarray]) -> str:
-    """A digest of per-scan labels (as :func:`load_labels` returns them), for the reuse
-    check of the runs trained on them: of the labels, not of their file, whose zip
-    entries carry the time they were written and follow the order they were given."""
-    h = hashlib.sha256()
-    for name, lab in sorted(labels.items()):
-        lab = np.ascontiguousarray(lab, dtype=np.int64)
-        h.update(name.encode())
-        h.update(lab.tobytes())
-    return h.hexdigest()

@@ -481,7 +481,7 @@ def open_world_loop(root: Path, init: str | Path, split: Split, threshold: float
     novel classes, so it climbs as classes are added, as in Tab. 5).
     """
     from real_mini.data.dataset import open_dataset
-    from real_mini.evaluation.discovery import save_labels
+    from real_mini.data.labels import save_labels
     from real_mini.evaluation.evaluate import il_metrics
     from real_mini.experiments.open_world import discovery_round
 

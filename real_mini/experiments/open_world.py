@@ -21,11 +21,11 @@ from tqdm.auto import tqdm
 
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
+from real_mini.data.labels import save_labels
 from real_mini.data.taxonomy import IGNORE, Split, get_split
 from real_mini.evaluation.discovery import (
     discover_unknowns,
     discovery_recall,
-    save_labels,
     simulate_annotator,
 )
 from real_mini.evaluation.evaluate import il_metrics, pick_model_threshold, predict_scan

@@ -10,7 +10,6 @@ from the val split; every reported number is measured on the test split.
 from __future__ import annotations
 
 import dataclasses
-import json
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -35,7 +34,8 @@ from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import pr_roc_curves, score_histograms, sweep_plot
 from real_mini.rendering.views import prediction_panels
-from real_mini.training.trainer import TrainConfig, config_differences, data_differences, train
+from real_mini.training import runs
+from real_mini.training.trainer import TrainConfig, train
 
 
 @dataclass
@@ -81,22 +81,17 @@ PROTOCOLS = {
 
 
 def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
-    """Train ``cfg`` unless a finished run of the same config exists; resume a broken one."""
+    """Train ``cfg`` unless a finished run with the same run key (:mod:`~real_mini.training.runs`)
+    is in ``cfg.out``; resume a stopped one. A finished run of other inputs is retrained with
+    ``force``, and otherwise refused with the inputs that changed."""
     out = Path(cfg.out)
-    saved = out / "train_config.json"
-    if (out / "model.pt").exists() and saved.exists():
-        diff = config_differences(json.loads(saved.read_text()), cfg) or data_differences(out, cfg)
-        same = not diff
-        # a run trained from an older version of its init checkpoint is stale
-        init = Path(cfg.init) if cfg.init else None
-        stale = init is not None and init.exists() and (
-            init.stat().st_mtime > (out / "model.pt").stat().st_mtime)
-        if same and not stale:
+    if (out / "model.pt").exists():
+        diff = runs.differences(runs.saved_inputs(out), cfg)
+        if not diff:
             return out / "model.pt"
         if not force:
-            why = ("was trained from an older --init" if same else
-                   f"holds a run of another config or data ({'; '.join(diff)})")
-            raise ConfigError(f"{out} {why}; pass --force to retrain it")
+            raise ConfigError(f"{out} holds a run of other inputs ({'; '.join(diff)}); "
+                              "pass --force to retrain it")
         shutil.rmtree(out)
     elif (out / "last.pt").exists():
         try:
@@ -104,7 +99,7 @@ def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
         except ResumeMismatch:
             if not force:
                 raise
-            shutil.rmtree(out)  # an interrupted run of another config or data: start over
+            shutil.rmtree(out)  # an interrupted run of other inputs: start over
     return train(cfg)
 
 

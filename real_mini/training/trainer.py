@@ -31,7 +31,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +40,9 @@ from tqdm.auto import tqdm
 
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_json_atomic
+from real_mini.data.labels import labels_fingerprint, load_labels
 from real_mini.data.taxonomy import IGNORE, Split
-from real_mini.errors import CheckpointError, ConfigError, FormatError, ResumeMismatch
+from real_mini.errors import ConfigError, FormatError, ResumeMismatch
 from real_mini.model.network import (
     SENSOR_GEOMETRY,
     ModelConfig,
@@ -51,8 +52,9 @@ from real_mini.model.network import (
     read_checkpoint,
     save_checkpoint,
 )
+from real_mini.training import runs
+from real_mini.training.config import TrainConfig
 from real_mini.training.incremental import (
-    IL_METHODS,
     calibration_offsets,
     freeze_for_feature_extraction,
     lwf_loss,
@@ -60,155 +62,6 @@ from real_mini.training.incremental import (
 )
 from real_mini.training.losses import class_weights, closed_loss, oseg_loss
 from real_mini.training.synthesis import synthesize_unknowns
-
-STAGES = ("closed", "open", "upper", "incremental")
-
-
-@dataclass
-class TrainConfig:
-    stage: str
-    data: str  # data set root (a world or real data)
-    out: str  # run folder: checkpoints and the training log
-    world: str = "kitti"  # kitti | nuscenes: which split (old / novel classes) applies
-    init: str | None = None  # checkpoint to start from (M_c for --stage open)
-    epochs: int = 10
-    lr: float | None = None  # None: 2e-3 from scratch (closed, upper), 1e-3 fine-tuning (paper)
-    batch_size: int = 1  # measured: batch 1 at lr 2e-3 beats batch 2 at 1e-3 per CPU second
-    max_scans: int | None = None
-    num_redundant: int = 3  # r
-    lambda_cal: float = 0.1
-    lambda_syn: float = 1.0
-    # None: 0.5 in the open stage (paper), 0.2 in incremental learning (the reference code's
-    # IL value; measured on a 40-scan nuScenes val split, step 1: mIoU 39.4 vs 38.9 at 0.5,
-    # the remaining unknowns' AUPR 14.2 vs 15.3)
-    p_syn: float | None = None
-    synthesis: str = "plain"  # plain | ground | none
-    min_points: int = 20
-    class_weight_power: float = 0.5  # CE class weights = freq^-power (0: unweighted)
-    # weight of a Lovász-softmax term (Cylinder3D: 1), added to the stage's loss. The full
-    # protocol uses it in every stage, so fine-tuning keeps the loss M_c learned with
-    # (docs/decisions.md, "Lovász in the fine-tuning stages")
-    lovasz: float = 0.0
-    augment: bool = True
-    seed: int = 0
-    device: str = "cpu"
-    threads: int | None = None
-    resume: bool = False
-    # incremental learning (Sec. 4.3)
-    step: int = 1  # novel classes known after this step (the init model knows fewer)
-    method: str = "real"  # real | finetune | feature | lwf
-    pseudo_threshold: float | None = None  # min confidence of a pseudo label (None: keep all)
-    novel_labels: str | None = None  # .npz of per-scan new-class labels replacing the GT
-    # drop pseudo labels the teacher flags unknown (Eq. 10): off, see docs/decisions.md
-    pseudo_unknown_filter: bool = False
-    # per-class offsets fitted on val (max mIoU, fit_logit_offsets) added to the teacher's
-    # logits before they become pseudo labels, when the teacher is itself an IL model
-    # (calibration_offsets): from the second sequential step on; a step from M_o is unchanged
-    calibrate_il_teacher: bool = True
-    # incremental: L_syn also at the step that leaves no novel class unknown (K_rn empty).
-    # Off: the synthesized unknowns then have no class to stand for and cost the new class
-    # (measured on 40-scan val worlds: KITTI 18 + 1 at 16 epochs, mIoU_novel 21.7 without vs
-    # 14.3 with; nuScenes 12 + 4 at 8 epochs, 19.0 vs 15.0; mIoU_old within a point)
-    syn_at_last_step: bool = False
-    # fine-tuning stages (open, incremental) keep the BatchNorm statistics of their init
-    freeze_bn: bool = True
-    # closed / upper: recompute the BatchNorm statistics over the train split once trained
-    precise_bn: bool = True
-    lwf_temperature: float = 2.0
-    lwf_weight: float = 1.0
-    model: dict = field(default_factory=dict)  # ModelConfig overrides (e.g. widths)
-
-    def __post_init__(self) -> None:
-        if self.stage not in STAGES:
-            raise ConfigError(f"stage {self.stage!r} unknown; use one of {', '.join(STAGES)}")
-        if self.stage == "open" and not self.init:
-            raise ConfigError("--stage open needs --init CHECKPOINT of a closed-set model")
-        if self.stage == "incremental" and not self.init:
-            raise ConfigError("--stage incremental needs --init CHECKPOINT of an open-set model")
-        if self.method not in IL_METHODS:
-            raise ConfigError(f"method {self.method!r} unknown; use one of {', '.join(IL_METHODS)}")
-        if self.p_syn is None:
-            self.p_syn = 0.2 if self.stage == "incremental" else 0.5
-        if self.epochs < 1 or self.batch_size < 1:
-            raise ConfigError("epochs and batch_size must be >= 1")
-        if self.lovasz < 0:
-            raise ConfigError(f"lovasz must be >= 0, got {self.lovasz}")
-        il_real = self.stage == "incremental" and self.method == "real"
-        if self.syn_at_last_step and not il_real:
-            raise ConfigError("syn_at_last_step (--syn-at-last-step) applies to --stage "
-                              "incremental --method real only (the other stages and the "
-                              "baselines have no IL synthesis)")
-        if self.synthesis not in ("plain", "ground", "none"):
-            raise ConfigError(f"synthesis {self.synthesis!r} unknown; use plain, ground or none")
-
-    @classmethod
-    def from_dict(cls, d: dict) -> TrainConfig:
-        names = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - set(names))
-        if unknown:
-            raise ConfigError(f"train config has unknown keys {unknown}; known: {sorted(names)}")
-        # JSON gives any type: check each field against its annotation before using it
-        kinds = {"str": (str, os.PathLike), "int": (int,), "float": (int, float), "bool": (bool,),
-                 "dict": (dict,)}
-        for key, value in d.items():
-            parts = [t.strip() for t in str(names[key].type).split("|")]
-            if value is None and "None" in parts:
-                continue
-            allowed = tuple(k for t in parts if t in kinds for k in kinds[t])
-            if not allowed:
-                continue
-            bad_bool = isinstance(value, bool) and bool not in allowed
-            if bad_bool or not isinstance(value, allowed):
-                want = " or ".join("null" if t == "None" else t for t in parts)
-                raise ConfigError(f"train config field {key!r} must be {want}, got "
-                                  f"{type(value).__name__} {value!r}")
-        return cls(**d)
-
-
-#: where a run keeps the fingerprints of the splits it read (``LidarDataset.fingerprint``)
-DATA_FINGERPRINT = "data_fingerprint.json"
-#: its key for the digest of the ``novel_labels`` file an IL step learned from
-NOVEL_LABELS = "novel_labels"
-#: fields added after runs were already saved, with the behaviour those runs had
-LEGACY_DEFAULTS = {"pseudo_unknown_filter": True, "freeze_bn": False, "lovasz": 0.0,
-                   "precise_bn": False, "syn_at_last_step": True,
-                   "calibrate_il_teacher": False}
-#: options that were measured, rejected and deleted (docs/decisions.md, "Tried and
-#: rejected"), with the value that left a run as it is now: a saved run that had them
-#: there is the same run, any other value is not
-REMOVED_OPTIONS = {"pseudo_soft": False, "pseudo_debias": False, "pseudo_calibrate": False,
-                   "il_synthesis": "k_syn"}
-#: fields that change where or how fast a run trains, not what it learns
-RUNTIME_FIELDS = {"resume", "threads", "device", "out"}
-#: of those new fields, the ones a stage never reads
-_IL_ONLY = {"syn_at_last_step", "calibrate_il_teacher"}
-UNUSED_BY_STAGE = {"closed": {"freeze_bn"} | _IL_ONLY,
-                   "upper": {"freeze_bn"} | _IL_ONLY,
-                   "open": {"precise_bn"} | _IL_ONLY,
-                   "incremental": {"precise_bn"}}
-#: what the IL baselines never read: they have no pseudo labels and no synthesis
-UNUSED_BY_IL_BASELINES = {"pseudo_unknown_filter", "p_syn", "syn_at_last_step",
-                          "calibrate_il_teacher"}
-
-
-def config_differences(saved: dict, cfg: TrainConfig) -> list[str]:
-    """The fields (``name: saved -> now``) in which a saved run's config differs from ``cfg``."""
-    now = json.loads(json.dumps(asdict(cfg)))
-    old = {**LEGACY_DEFAULTS, **saved}
-    gone = [f"{k}: {old.pop(k)!r} (an option that no longer exists)"
-            for k, inert in REMOVED_OPTIONS.items() if k in old and old[k] != inert]
-    for k in REMOVED_OPTIONS:
-        old.pop(k, None)
-    ignore = RUNTIME_FIELDS | UNUSED_BY_STAGE.get(cfg.stage, set())
-    if cfg.stage == "incremental" and cfg.method != "real":
-        ignore = ignore | UNUSED_BY_IL_BASELINES
-    if cfg.stage == "incremental" and cfg.step < len(_split_for(cfg).novel):
-        ignore = ignore | {"syn_at_last_step"}  # read only at the last step
-    if "calibrate_il_teacher" not in ignore and not _init_is_il_model(cfg):
-        ignore = ignore | {"calibrate_il_teacher"}  # read only for an IL teacher
-    keys = sorted((set(old) | set(now)) - ignore)
-    return gone + [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in keys
-                   if old.get(k) != now.get(k)]
 
 
 def _calibrates(cfg: TrainConfig, known: int) -> bool:
@@ -223,71 +76,6 @@ def _wants_val(cfg: TrainConfig, known: int) -> bool:
     if cfg.stage != "incremental" or cfg.method != "real":
         return False
     return cfg.pseudo_unknown_filter or _calibrates(cfg, known)
-
-
-def data_differences(run: str | Path, cfg: TrainConfig) -> list[str]:
-    """The splits of ``cfg.data`` (and the ``novel_labels`` file) that changed since the
-    run in ``run`` read them.
-
-    A run saved before fingerprints were kept has none: it is reused as before,
-    unless it read the val split (its checkpoint holds a λ_th or fitted offsets)
-    or a ``novel_labels`` file, whose state then cannot be checked.
-    """
-    path = Path(run) / DATA_FINGERPRINT
-    no_labels_digest = f"it kept no fingerprint of its novel labels ({cfg.novel_labels})"
-    if not path.is_file():
-        if cfg.novel_labels:
-            return [no_labels_digest]
-        try:
-            payload = read_checkpoint(Path(run) / "model.pt")
-        except CheckpointError as e:
-            return [f"{run}/model.pt unreadable ({e})"]
-        debias = payload.get("train_config", {}).get("pseudo_debias", False)  # removed option
-        read_val = payload.get("teacher_threshold") is not None or (
-            payload.get("pseudo_logit_shift") is not None and not debias)
-        return ["it read the val split before runs kept data fingerprints"] if read_val else []
-    try:
-        saved = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        return [f"{path} unreadable ({e})"]
-    if not isinstance(saved, dict):
-        return [f"{path} is not a JSON object of split fingerprints"]
-    diff = []
-    for name, digest in saved.items():
-        if name == NOVEL_LABELS:
-            if _labels_digest(cfg.novel_labels) != digest:
-                diff.append(f"the novel labels of {cfg.novel_labels} changed")
-            continue
-        try:
-            now = open_dataset(cfg.data, name).fingerprint()
-        except (ConfigError, FormatError):
-            now = None  # the split is gone, or was never there (then digest is None too)
-        if now != digest:
-            diff.append(f"the {name} split of {cfg.data} changed")
-    if cfg.novel_labels and NOVEL_LABELS not in saved:
-        diff.append(no_labels_digest)
-    return diff
-
-
-def _labels_digest(path: str | None) -> str | None:
-    """:func:`labels_fingerprint` of a ``novel_labels`` file; None when there is none."""
-    from real_mini.evaluation.discovery import labels_fingerprint, load_labels
-
-    if not path:
-        return None
-    try:
-        return labels_fingerprint(load_labels(path))
-    except FormatError:  # gone or unreadable: it differs from any digest
-        return None
-
-
-def _init_is_il_model(cfg: TrainConfig) -> bool:
-    """Whether the IL teacher ``cfg.init`` is itself an IL model (it promoted an RC), the
-    test :func:`pseudo_logit_shift` makes on the loaded teacher."""
-    try:
-        return read_checkpoint(cfg.init)["model_config"].get("num_promoted", 0) > 0
-    except CheckpointError:  # train() reports it; nothing may be ignored then
-        return True
 
 
 def _split_for(cfg: TrainConfig) -> Split:
@@ -457,8 +245,6 @@ def _given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int
     and the digest of the labels read (``labels_fingerprint``; None without a file)."""
     if not cfg.novel_labels:
         return {}, None
-    from real_mini.evaluation.discovery import labels_fingerprint, load_labels
-
     table = load_labels(cfg.novel_labels)
     out = {}
     for i in range(n_scans):
@@ -582,7 +368,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     fingerprints: dict[str, str | None] = {"train": data.fingerprint()}
     given, digest = _given_labels(cfg, data, n_scans)
     if cfg.novel_labels:  # the open-world loop rewrites them each round
-        fingerprints[NOVEL_LABELS] = digest
+        fingerprints[runs.NOVEL_LABELS] = digest
     if teacher is not None:  # LwF runs it every step, REAL for its pseudo labels
         teacher.to(cfg.device)
     if cfg.stage == "incremental" and cfg.method == "real":
@@ -620,27 +406,22 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     if cfg.resume and rank == 0:
         for stale in out.glob(".*.tmp"):  # half-written files of a killed run, never trusted
             stale.unlink()
+    inputs = runs.run_inputs(cfg, fingerprints)
     if cfg.resume and last.exists():
         payload = read_checkpoint(last)
-        diff = config_differences(payload.get("train_config", {}), cfg)
-        saved = payload.get("data_fingerprint", fingerprints)
-        changed = sorted(k for k in set(saved) | set(fingerprints)
-                         if saved.get(k) != fingerprints.get(k))
-        diff += [f"the {k.replace('_', ' ')} it read changed" if k == NOVEL_LABELS else
-                 f"the {k} split it read changed" for k in changed]
+        diff = runs.differences(payload.get("run_inputs"), cfg)
         if diff:  # a resumed schedule or BN mode would silently change half-way
-            raise ResumeMismatch(f"{last} was started with another config or data "
-                                 f"({'; '.join(diff)}); resume it with the same settings, "
-                                 "or choose another --out (reproduce: --force restarts it)")
+            raise ResumeMismatch(f"{last} was started with other inputs ({'; '.join(diff)}); "
+                                 "resume it with the same settings, or choose another --out "
+                                 "(reproduce: --force restarts it)")
         load_weights(model, payload["state_dict"], str(last))
         opt.load_state_dict(payload["optimizer"])
         sched.load_state_dict(payload["scheduler"])
         start = int(payload["epoch"])
         torch.set_rng_state(payload["torch_rng"])
     log_path = out / "train_log.jsonl"
-    meta_extra["data_fingerprint"] = fingerprints
     meta = {"train_config": asdict(cfg), "num_parameters": model.num_parameters(),
-            **meta_extra}
+            "run_inputs": inputs, "run_key": runs.run_key(inputs), **meta_extra}
     for epoch in range(start, cfg.epochs):
         rng = np.random.default_rng([cfg.seed, epoch])
         order = rng.permutation(n_scans)
@@ -690,8 +471,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         if cfg.precise_bn and cfg.stage in ("closed", "upper"):
             recompute_batchnorm_statistics(model, data, n_scans, cfg.device)
         save_checkpoint(final, model, split, cfg.stage, {**meta, "epoch": cfg.epochs})
-        write_json_atomic(out / DATA_FINGERPRINT, meta_extra["data_fingerprint"])
         write_json_atomic(out / "train_config.json", asdict(cfg))
+        write_json_atomic(out / runs.RUN_INPUTS, inputs)  # last: it marks the run finished
     if world_size > 1:  # no rank returns before model.pt exists
         torch.distributed.barrier()
         torch.distributed.destroy_process_group()

@@ -1,0 +1,118 @@
+"""The config of one training run: :class:`TrainConfig`, the object the CLI builds from its
+flags (``real-mini train --stage ...``) and every stage function takes.
+
+Fields marked ``runtime`` say where and how fast a run trains, not what it learns,
+so they are not part of its run key (:mod:`real_mini.training.runs`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+
+from real_mini.errors import ConfigError
+from real_mini.training.incremental import IL_METHODS
+
+STAGES = ("closed", "open", "upper", "incremental")
+
+
+@dataclass
+class TrainConfig:
+    stage: str
+    data: str  # data set root (a world or real data)
+    out: str = field(metadata={"runtime": True})  # run folder: checkpoints and the log
+    world: str = "kitti"  # kitti | nuscenes: which split (old / novel classes) applies
+    init: str | None = None  # checkpoint to start from (M_c for --stage open)
+    epochs: int = 10
+    lr: float | None = None  # None: 2e-3 from scratch (closed, upper), 1e-3 fine-tuning (paper)
+    batch_size: int = 1  # measured: batch 1 at lr 2e-3 beats batch 2 at 1e-3 per CPU second
+    max_scans: int | None = None
+    num_redundant: int = 3  # r
+    lambda_cal: float = 0.1
+    lambda_syn: float = 1.0
+    # None: 0.5 in the open stage (paper), 0.2 in incremental learning (the reference code's
+    # IL value; measured on a 40-scan nuScenes val split, step 1: mIoU 39.4 vs 38.9 at 0.5,
+    # the remaining unknowns' AUPR 14.2 vs 15.3)
+    p_syn: float | None = None
+    synthesis: str = "plain"  # plain | ground | none
+    min_points: int = 20
+    class_weight_power: float = 0.5  # CE class weights = freq^-power (0: unweighted)
+    # weight of a Lovász-softmax term (Cylinder3D: 1), added to the stage's loss. The full
+    # protocol uses it in every stage, so fine-tuning keeps the loss M_c learned with
+    # (docs/decisions.md, "Lovász in the fine-tuning stages")
+    lovasz: float = 0.0
+    augment: bool = True
+    seed: int = 0
+    device: str = field(default="cpu", metadata={"runtime": True})
+    threads: int | None = field(default=None, metadata={"runtime": True})
+    resume: bool = field(default=False, metadata={"runtime": True})
+    # incremental learning (Sec. 4.3)
+    step: int = 1  # novel classes known after this step (the init model knows fewer)
+    method: str = "real"  # real | finetune | feature | lwf
+    pseudo_threshold: float | None = None  # min confidence of a pseudo label (None: keep all)
+    novel_labels: str | None = None  # .npz of per-scan new-class labels replacing the GT
+    # drop pseudo labels the teacher flags unknown (Eq. 10): off, see docs/decisions.md
+    pseudo_unknown_filter: bool = False
+    # per-class offsets fitted on val (max mIoU, fit_logit_offsets) added to the teacher's
+    # logits before they become pseudo labels, when the teacher is itself an IL model
+    # (calibration_offsets): from the second sequential step on; a step from M_o is unchanged
+    calibrate_il_teacher: bool = True
+    # incremental: L_syn also at the step that leaves no novel class unknown (K_rn empty).
+    # Off: the synthesized unknowns then have no class to stand for and cost the new class
+    # (measured on 40-scan val worlds: KITTI 18 + 1 at 16 epochs, mIoU_novel 21.7 without vs
+    # 14.3 with; nuScenes 12 + 4 at 8 epochs, 19.0 vs 15.0; mIoU_old within a point)
+    syn_at_last_step: bool = False
+    # fine-tuning stages (open, incremental) keep the BatchNorm statistics of their init
+    freeze_bn: bool = True
+    # closed / upper: recompute the BatchNorm statistics over the train split once trained
+    precise_bn: bool = True
+    lwf_temperature: float = 2.0
+    lwf_weight: float = 1.0
+    model: dict = field(default_factory=dict)  # ModelConfig overrides (e.g. widths)
+
+    def __post_init__(self) -> None:
+        if self.stage not in STAGES:
+            raise ConfigError(f"stage {self.stage!r} unknown; use one of {', '.join(STAGES)}")
+        if self.stage == "open" and not self.init:
+            raise ConfigError("--stage open needs --init CHECKPOINT of a closed-set model")
+        if self.stage == "incremental" and not self.init:
+            raise ConfigError("--stage incremental needs --init CHECKPOINT of an open-set model")
+        if self.method not in IL_METHODS:
+            raise ConfigError(f"method {self.method!r} unknown; use one of {', '.join(IL_METHODS)}")
+        if self.p_syn is None:
+            self.p_syn = 0.2 if self.stage == "incremental" else 0.5
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError("epochs and batch_size must be >= 1")
+        if self.lovasz < 0:
+            raise ConfigError(f"lovasz must be >= 0, got {self.lovasz}")
+        il_real = self.stage == "incremental" and self.method == "real"
+        if self.syn_at_last_step and not il_real:
+            raise ConfigError("syn_at_last_step (--syn-at-last-step) applies to --stage "
+                              "incremental --method real only (the other stages and the "
+                              "baselines have no IL synthesis)")
+        if self.synthesis not in ("plain", "ground", "none"):
+            raise ConfigError(f"synthesis {self.synthesis!r} unknown; use plain, ground or none")
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        names = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise ConfigError(f"train config has unknown keys {unknown}; known: {sorted(names)}")
+        # JSON gives any type: check each field against its annotation before using it
+        kinds = {"str": (str, os.PathLike), "int": (int,), "float": (int, float), "bool": (bool,),
+                 "dict": (dict,)}
+        for key, value in d.items():
+            parts = [t.strip() for t in str(names[key].type).split("|")]
+            if value is None and "None" in parts:
+                continue
+            allowed = tuple(k for t in parts if t in kinds for k in kinds[t])
+            if not allowed:
+                continue
+            bad_bool = isinstance(value, bool) and bool not in allowed
+            if bad_bool or not isinstance(value, allowed):
+                want = " or ".join("null" if t == "None" else t for t in parts)
+                raise ConfigError(f"train config field {key!r} must be {want}, got "
+                                  f"{type(value).__name__} {value!r}")
+        return cls(**d)
