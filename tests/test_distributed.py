@@ -39,7 +39,7 @@ def test_two_process_gloo_training(tiny_world, tmp_path):
 def _broadcast_worker(rank: int, init: str, results) -> None:
     import torch.distributed as dist
 
-    from real_mini.training.trainer import broadcast_from_rank0
+    from real_mini.training.distributed import broadcast_from_rank0
 
     dist.init_process_group("gloo", init_method=init, rank=rank, world_size=2)
     try:

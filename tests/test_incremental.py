@@ -10,7 +10,8 @@ from real_mini.data.taxonomy import IGNORE, NUSCENES_SPLIT, UNKNOWN
 from real_mini.errors import ConfigError
 from real_mini.evaluation.evaluate import il_metrics
 from real_mini.model.network import load_checkpoint
-from real_mini.training import runs, trainer
+from real_mini.training import runs
+from real_mini.training import teacher as teacher_mod
 from real_mini.training.incremental import (
     fit_logit_offsets,
     lwf_loss,
@@ -92,11 +93,11 @@ def test_calibration_without_a_val_split_is_skipped_and_said(nus, monkeypatch, t
     il_teacher, _ = load_checkpoint(_small(root, tmp_path / "s1", "incremental",
                                            init=str(m_o), step=1))
     data = open_dataset(root, "train")
-    monkeypatch.setattr(trainer, "open_val", lambda cfg: (None, "no split 'val'"))
+    monkeypatch.setattr(teacher_mod, "open_val", lambda cfg: (None, "no split 'val'"))
     cfg = TrainConfig(stage="incremental", data=str(root), out="o", init=str(m_o))
-    assert trainer.pseudo_logit_shift(teacher, cfg) is None
+    assert teacher_mod.pseudo_logit_shift(teacher, cfg, NUSCENES_SPLIT) is None
     # the default calibration of an IL teacher is skipped, and says so
-    assert trainer.pseudo_logit_shift(il_teacher, cfg) is None
+    assert teacher_mod.pseudo_logit_shift(il_teacher, cfg, NUSCENES_SPLIT) is None
     assert "not calibrated" in capsys.readouterr().out
     # a step that would have calibrated records that it could not: a val split that
     # appears later makes it stale (its saved fingerprint None differs from the split's)
@@ -251,7 +252,7 @@ def test_il_baselines_refuse_il_synthesis():
 
 
 def test_precise_bn_recomputes_the_statistics_as_a_plain_average(nus, tmp_path):
-    from real_mini.training.trainer import recompute_batchnorm_statistics
+    from real_mini.training.batchnorm import recompute_batchnorm_statistics
 
     root, out, _ = nus
     model, _ = load_checkpoint(out / "closed" / "model.pt")

@@ -306,7 +306,7 @@ def pseudo_label_sweep(teacher: RealNet, data: LidarDataset, split: Split,
     default: no filter).
     """
     from real_mini.training.incremental import pseudo_labels
-    from real_mini.training.trainer import pseudo_label_quality
+    from real_mini.training.teacher import pseudo_label_quality
 
     scans = [data[i] for i in range(len(data))]
     known = teacher.config.num_promoted
