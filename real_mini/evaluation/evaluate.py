@@ -1,16 +1,8 @@
-"""Inference (Eq. 9-10), unknown scores of every method of Tab. 1, and the OSeg protocol.
+"""Inference (Eq. 9-10) and the OSeg protocol of Tab. 1.
 
-Unknown scores (higher = more likely unknown), all computed per point:
-
-* ``msp``: 1 - max softmax of the closed-set logits (Hendrycks & Gimpel);
-* ``maxlogit``: - max closed-set logit (Hendrycks et al.);
-* ``mcdropout``: mean over classes of the variance of the softmax over 5
-  dropout samples (as the reference code);
-* ``real``: softmax probability of the unknown channel over
-  ``[unknown, old logits]`` (Eq. 2), as the authors evaluate;
-* ``upper``: summed softmax probability of the novel classes of a model trained
-  with all labels;
-* ``closed``: no score at all (reported as 0, like the paper's first row).
+The unknown score of every method (MSP, MaxLogit, MC-Dropout, REAL, the upper
+bound; the closed-set row has none and reports 0, like the paper's first row)
+is an entry of :data:`real_mini.evaluation.scores.SCORES`.
 
 Protocol: AUROC / AUPR over all labelled points of the evaluation scans with
 novel = positive; mIoU_old from the closed-set prediction (Eq. 9) on old-class
@@ -25,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch.nn import functional as F
 from tqdm.auto import tqdm
 
 from real_mini.data.dataset import LidarDataset, model_labels
@@ -38,11 +29,8 @@ from real_mini.evaluation.metrics import (
     open_set_metrics,
     pick_threshold,
 )
+from real_mini.evaluation.scores import SCORES, ScanOutput
 from real_mini.model.network import RealNet
-
-METHODS = ("closed", "msp", "maxlogit", "mcdropout", "real", "upper")
-MC_SAMPLES = 5
-MC_SEED = 0  # the dropout masks of MC-Dropout: the same every run, so Tab. 1 is reproducible
 
 
 @torch.no_grad()
@@ -54,30 +42,10 @@ def predict_scan(
     ``num_old`` (C) is needed by the upper bound, whose columns after C are novel.
     """
     out, points, batch = model.forward_scan(scan.points, device)
-    closed = model.logits_closed(out)
+    if method not in SCORES:
+        raise ValueError(f"method {method!r} unknown; use one of {', '.join(SCORES)}")
     pred = model.predict_closed(out)
-    if method in ("closed", "msp"):
-        score = 1.0 - F.softmax(closed, 1).max(1).values
-    elif method == "maxlogit":
-        score = -closed.max(1).values
-    elif method == "mcdropout":
-        for m in model.modules():
-            if isinstance(m, (torch.nn.Dropout, torch.nn.Dropout2d)):
-                m.train()
-        # a forked stream (CPU, and the model's GPU when there is one): the caller's
-        # random state is left alone
-        with torch.random.fork_rng(devices=[points.device] if points.is_cuda else []):
-            torch.manual_seed(MC_SEED)
-            probs = torch.stack([F.softmax(model.logits_closed(model(points, batch, 1)), 1)
-                                 for _ in range(MC_SAMPLES)])
-        model.eval()
-        score = probs.var(0, unbiased=False).mean(1)
-    elif method == "real":
-        score = F.softmax(model.logits_open(out), 1)[:, UNKNOWN]
-    elif method == "upper":
-        score = F.softmax(closed, 1)[:, num_old:].sum(1)
-    else:
-        raise ValueError(f"method {method!r} unknown; use one of {METHODS}")
+    score = SCORES[method].fn(ScanOutput(model, out, points, batch, num_old))
     return {"pred": pred.cpu().numpy(), "score": score.float().cpu().numpy()}
 
 
@@ -139,14 +107,14 @@ def oseg_metrics(c: Collected, split: Split, method: str, threshold: float | Non
     pred = np.where(c.pred >= k, UNKNOWN, c.pred)
     conf_closed = confusion_matrix(np.where(is_unknown, IGNORE, c.target), pred, k)
     row = {"miou_old": 100 * miou(conf_closed, old_ids)}
-    if method == "closed":
+    if not SCORES[method].has_score:
         row.update(aupr=0.0, aupr_ap=0.0, auroc=0.0, fpr95=100.0, miou_novel=0.0,
                    miou=100 * miou(confusion_matrix(c.target, pred, k), list(range(k))),
                    threshold=None)
         return row
     m = open_set_metrics(is_unknown, c.score)
     row.update({key: 100 * v for key, v in m.items()})
-    if method == "upper":
+    if SCORES[method].model == "upper":
         pred_open = pred  # its novel predictions are already mapped to "unknown"
     else:
         pred_open = predict_open(pred, c.score, threshold if threshold is not None else 0.5)
@@ -170,7 +138,7 @@ def evaluate_method(
     if val is not None:
         cv = collect(model, val, split, method, device, max_scans, desc=f"val {method}",
                      step=model.config.num_promoted)
-        if method not in ("closed", "upper"):
+        if SCORES[method].has_score and SCORES[method].model != "upper":
             threshold = threshold_of(cv)
     ct = collect(model, test, split, method, device, max_scans, desc=f"test {method}",
                  step=model.config.num_promoted)
@@ -186,15 +154,13 @@ def table1_markdown(results: dict[str, dict[str, dict]]) -> str:
     head = "| Method | " + " | ".join(f"{w} AUPR | {w} AUPR (AP) | {w} AUROC | {w} FPR95 | "
                                       f"{w} mIoU_old" for w in worlds) + " |"
     sep = "|---|" + "---|" * (5 * len(worlds))
-    names = {"closed": "Closed-set", "upper": "Upper bound", "msp": "MSP",
-             "maxlogit": "MaxLogit", "mcdropout": "MC-Dropout", "real": "REAL"}
     lines = [head, sep]
 
     def num(v: float) -> str:  # nan: no novel point in the split, the metric is undefined
         return "–" if np.isnan(v) else f"{v:.1f}"
 
     undefined = False
-    for method in ("closed", "upper", "msp", "maxlogit", "mcdropout", "real"):
+    for method, score in SCORES.items():
         if not any(method in results[w] for w in worlds):
             continue
         cells = []
@@ -205,7 +171,7 @@ def table1_markdown(results: dict[str, dict[str, dict]]) -> str:
             else:
                 cells += [num(r[k]) for k in ("aupr", "aupr_ap", "auroc", "fpr95", "miou_old")]
                 undefined |= bool(np.isnan(r["auroc"]))
-        lines.append(f"| {names[method]} | " + " | ".join(cells) + " |")
+        lines.append(f"| {score.display} | " + " | ".join(cells) + " |")
     if undefined:
         lines += ["", "–: the test split has no point of a novel class, so AUPR, AUROC and "
                       "FPR95 are undefined there."]

@@ -8,10 +8,9 @@ from real_mini.data.dataset import open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import get_split
 from real_mini.errors import ConfigError
-from real_mini.evaluation.evaluate import evaluate_method, table1_markdown
+from real_mini.evaluation.evaluate import evaluate_method, il_metrics, table1_markdown
+from real_mini.evaluation.scores import names_for
 from real_mini.model.network import load_checkpoint
-
-CLOSED_METHODS = ("closed", "msp", "maxlogit", "mcdropout")
 
 
 def evaluate_oseg(
@@ -31,15 +30,13 @@ def evaluate_oseg(
     split = get_split(world)
     val, test = open_dataset(data, "val"), open_dataset(data, "test")
     rows: dict[str, dict] = {}
-    model, _ = load_checkpoint(closed, split=split, stage="closed")
-    for method in CLOSED_METHODS:
-        rows[method] = evaluate_method(model, val, test, split, method, device, max_scans)[0]
-    if open_:
-        model, _ = load_checkpoint(open_, split=split, stage="open")
-        rows["real"] = evaluate_method(model, val, test, split, "real", device, max_scans)[0]
-    if upper:
-        model, _ = load_checkpoint(upper, split=split, stage="upper")
-        rows["upper"] = evaluate_method(model, val, test, split, "upper", device, max_scans)[0]
+    for kind, path in (("closed", closed), ("open", open_), ("upper", upper)):
+        if not path:
+            continue
+        model, _ = load_checkpoint(path, split=split, stage=kind)
+        for method in names_for(kind):
+            rows[method] = evaluate_method(model, val, test, split, method, device,
+                                           max_scans)[0]
     results = {world: rows}
     markdown = table1_markdown(results)
     write_json_atomic(targets[0], results)
@@ -55,8 +52,6 @@ def evaluate_il(
 
     Each checkpoint is scored after the number of novel classes it knows.
     """
-    from real_mini.evaluation.evaluate import il_metrics
-
     target = Path(out) / "il_metrics.json"
     if target.exists() and not force:
         raise ConfigError(f"{target} exists; pass --force or choose another --out")

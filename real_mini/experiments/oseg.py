@@ -30,6 +30,7 @@ from real_mini.evaluation.evaluate import (
     predict_scan,
     table1_markdown,
 )
+from real_mini.evaluation.scores import SCORES, names_for
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import pr_roc_curves, score_histograms, sweep_plot
@@ -163,17 +164,20 @@ def run_oseg(
     t0 = time.time()
     val, test = open_dataset(root, "val"), open_dataset(root, "test")
     rows, collected = {}, {}
-    m_c, _ = load_checkpoint(closed, split=split, stage="closed")
-    for method in ("closed", "msp", "maxlogit", "mcdropout"):
-        rows[method], collected[method] = evaluate_method(m_c, val, test, split, method, device)
-    m_u, _ = load_checkpoint(upper, split=split, stage="upper")
-    rows["upper"], collected["upper"] = evaluate_method(m_u, val, test, split, "upper", device)
+    for kind, path in (("closed", closed), ("upper", upper)):
+        model, _ = load_checkpoint(path, split=split, stage=kind)
+        for method in names_for(kind):
+            rows[method], collected[method] = evaluate_method(model, val, test, split, method,
+                                                              device)
     variants = {}
-    for name, path in open_ckpts.items():
+    for name, path in open_ckpts.items():  # the REAL variants: sweeps and ablations
         model, _ = load_checkpoint(path, split=split, stage="open")
-        variants[name], c = evaluate_method(model, val, test, split, "real", device)
-        if name == "real":
-            rows["real"], collected["real"] = variants[name], c
+        for method in names_for("open"):
+            row, c = evaluate_method(model, val, test, split, method, device)
+            if method == "real":
+                variants[name] = row
+            if name == "real":
+                rows[method], collected[method] = row, c
     for param in sweeps:
         variants[f"{param}={DEFAULTS[param]:g}"] = variants["real"]
     timings["evaluate"] = time.time() - t0
@@ -201,17 +205,19 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
     world, rows, ck = result["world"], result["table1"], result["checkpoints"]
     split = get_split(world)
     test = open_dataset(result["data"], "test")
-    models = {"closed": ck["closed"], "real": ck["open-real"], "upper": ck["upper"]}
+    paths = {"closed": ck["closed"], "open": ck["open-real"], "upper": ck["upper"]}
     m_c, _ = load_checkpoint(ck["closed"], split=split)
     m_o, _ = load_checkpoint(ck["open-real"], split=split)
+    # the baselines and REAL, then the upper bound as the reference curve
+    scored = sorted((m for m, s in SCORES.items() if s.has_score),
+                    key=lambda m: SCORES[m].model == "upper")
     if collected is None:
         collected = {}
-        for method in ("msp", "maxlogit", "mcdropout", "real", "upper"):
-            model = m_o if method == "real" else (m_c if method != "upper" else
-                                                  load_checkpoint(models["upper"])[0])
+        for method in scored:
+            model = {"closed": m_c, "open": m_o}.get(SCORES[method].model)
+            model = model or load_checkpoint(paths[SCORES[method].model])[0]
             collected[method] = collect(model, test, split, method, device)
-    scores = {m: _subsample(collected[m]) for m in ("msp", "maxlogit", "mcdropout", "real",
-                                                    "upper")}
+    scores = {m: _subsample(collected[m]) for m in scored}
     written = [save_png(score_histograms({"msp": scores["msp"], "real": scores["real"]}),
                         figs / f"fig3_scores_{world}.png"),
                save_png(pr_roc_curves(scores), figs / f"pr_roc_{world}.png")]

@@ -10,9 +10,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from real_mini.evaluation.metrics import binary_curve
+from real_mini.evaluation.scores import SCORES
 
-METHOD_NAMES = {"msp": "MSP", "maxlogit": "MaxLogit", "mcdropout": "MC-Dropout",
-                "real": "REAL", "upper": "Upper bound", "closed": "Closed-set"}
+
+def _display(method: str) -> str:
+    return SCORES[method].display if method in SCORES else method
 
 
 def _figure(w: float, h: float) -> Figure:
@@ -34,7 +36,7 @@ def score_histograms(
                 label="old classes")
         ax.hist(s[is_unknown], edges, density=True, alpha=0.6, color="deeppink",
                 label="novel (unknown)")
-        ax.set_title(f"({chr(97 + list(scores).index(method))}) {METHOD_NAMES.get(method, method)}")
+        ax.set_title(f"({chr(97 + list(scores).index(method))}) {_display(method)}")
         ax.set_xlabel("score of the unknown class")
         ax.set_ylabel("density")
         ax.legend(fontsize=8)
@@ -49,7 +51,7 @@ def pr_roc_curves(scores: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure
     for method, (is_unknown, s) in scores.items():
         tp, fp, _ = binary_curve(is_unknown, s)
         n_pos, n_neg = max(int(is_unknown.sum()), 1), max(int((~is_unknown).sum()), 1)
-        name = METHOD_NAMES.get(method, method)
+        name = _display(method)
         ax_pr.plot(np.r_[0, tp / n_pos], np.r_[1, tp / (tp + fp)], label=name)
         ax_roc.plot(np.r_[0, fp / n_neg], np.r_[0, tp / n_pos], label=name)
     ax_pr.set(xlabel="recall", ylabel="precision", title="precision-recall", xlim=(0, 1),

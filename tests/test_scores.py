@@ -1,0 +1,47 @@
+"""Unknown scores are a registry: a new baseline is one entry, and every table takes it."""
+
+import numpy as np
+import pytest
+import torch
+
+from real_mini.evaluation import scores as scores_mod
+from real_mini.evaluation.evaluate import predict_scan, table1_markdown
+from real_mini.evaluation.report import evaluate_oseg
+from real_mini.evaluation.scores import SCORES, UnknownScore, names_for, register
+from real_mini.training.trainer import TrainConfig, train
+
+SMALL = {"widths": [8, 16], "feat_dim": 16}
+
+
+@pytest.fixture
+def entropy():
+    score = register(UnknownScore("entropy", "Entropy", "closed",
+                                  lambda s: -(s.probs() * s.probs().log()).sum(1)))
+    yield score
+    SCORES.pop("entropy")
+
+
+def test_the_paper_methods_are_registered_in_table_order():
+    assert list(SCORES) == ["closed", "upper", "msp", "maxlogit", "mcdropout", "real"]
+    assert names_for("closed") == ["closed", "msp", "maxlogit", "mcdropout"]
+    assert names_for("open") == ["real"] and names_for("upper") == ["upper"]
+    with pytest.raises(ValueError, match="already registered"):
+        register(SCORES["msp"])
+
+
+def test_a_registered_score_reaches_evaluation_and_table_1(entropy, tiny_world, tmp_path):
+    closed = train(TrainConfig(stage="closed", data=str(tiny_world), out=str(tmp_path / "c"),
+                               epochs=1, max_scans=1, model=SMALL))
+    from real_mini.data.dataset import open_dataset
+    from real_mini.model.network import load_checkpoint
+
+    model, _ = load_checkpoint(closed)
+    scan = open_dataset(tiny_world, "test")[0]
+    r = predict_scan(model, scan, "entropy", model.config.num_classes)
+    assert r["score"].shape == (len(scan),) and np.isfinite(r["score"]).all()
+    assert (r["score"] >= -1e-6).all()
+    out = evaluate_oseg(str(tiny_world), "kitti", str(tmp_path / "eval"), str(closed))
+    assert "entropy" in out["results"]["kitti"]
+    assert "| Entropy |" in out["markdown"] and "| Entropy |" in table1_markdown(out["results"])
+    assert torch.is_tensor(SCORES["entropy"].fn(scores_mod.ScanOutput(
+        model, model.forward_scan(scan.points)[0], None, None, 18)))
