@@ -83,7 +83,7 @@ def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device
                          rule: str = "f1", method: str = "real", max_scans: int | None = None
                          ) -> float:
     """λ_th of Eq. 10 for THIS model on the val split: after IL step k the unknown score
-    changes scale (measured: 0.075 for M_o, 0.72 after step 1), so every model needs its own.
+    changes scale (λ_th of M_o and of M_1 can differ tenfold), so every model needs its own.
     With no unknown class left, returns 1.0 + max score (nothing is flagged)."""
     c = collect(model, val, split, method, device, max_scans, step=model.config.num_promoted,
                 desc=f"val threshold {method}")

@@ -7,6 +7,7 @@ Open3D renderer is never resampled.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -39,8 +40,10 @@ from real_mini.training.trainer import TrainConfig
 REPO = Path(__file__).resolve().parents[2]
 #: where the lead ships pre-trained course checkpoints (``kitti_closed.pt``, ``kitti_open.pt``).
 CHECKPOINTS = REPO / "data_samples" / "checkpoints"
-#: scratch folder of the notebooks (worlds, live runs); safe to delete.
-WORK = REPO / "notebooks" / "_work"
+#: scratch folder of the notebooks (worlds, live runs); safe to delete. ``_work`` under the
+#: directory the kernel starts in (a notebook's own folder in Jupyter and under nbval), or
+#: ``$REAL_MINI_WORK``: never inside the installed package.
+WORK = Path(os.environ.get("REAL_MINI_WORK") or Path.cwd() / "_work").resolve()
 #: a backbone small enough to train in about a minute on 2 cores.
 TINY_MODEL = {"widths": [8, 16, 32], "feat_dim": 32}
 TINY_SIZES = {"train": 8, "val": 2, "test": 4}

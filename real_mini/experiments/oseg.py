@@ -64,18 +64,9 @@ DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
                       il_epochs=3),
-    # closed 32 epochs: 16 left M_c underfit (nuScenes world: val mIoU_old 38.3 vs 41.6, the
-    # train scans no better than val), and M_c's errors become the pseudo labels of IL.
-    # IL 16 epochs: on 40-scan val worlds (test never looked at), without L_syn at the last
-    # step, KITTI 18 + 1 mIoU_novel 21.7 vs 16.4 at 8 epochs and 18.6 at 8 epochs lr 2e-3;
-    # nuScenes 12 + 4 22.9 vs 19.0 at 8 epochs (mIoU_old unchanged); earlier, 4 -> 8 epochs
-    # took the sequential run's mIoU_novel from 11.6 to 12.7, and lr 2e-4 left it at 5.0
-    # Lovász (Cylinder3D's second loss term): M_c on a 40-scan nuScenes val split, mIoU_old
-    # 38.1 vs 36.1, at 1.5x the time per epoch; the quick protocol keeps its 10 minutes
-    # val 40 / test 48: with 10 / 16 scans one novel class was too few objects to compare
-    # rows (KITTI BN-updated row: test mIoU_novel 26.6, val 16.0), and the val-fitted
-    # offsets of an IL teacher chased rare classes (other_flat +1.0 from 122 val points).
-    # The train scans do not depend on these counts, so the trained models stay the same
+    # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("M_c loss",
+    # "IL schedule", "Lovász in the fine-tuning stages"); the train scans do not depend on
+    # the val / test counts, so the trained models do not either
     "full": Protocol({"train": 60, "val": 40, "test": 48}, 32, 4, 32, sweeps=SWEEPS,
                      il_epochs=16, lovasz=1.0),
 }

@@ -26,14 +26,13 @@ class TrainConfig:
     init: str | None = None  # checkpoint to start from (M_c for --stage open)
     epochs: int = 10
     lr: float | None = None  # None: 2e-3 from scratch (closed, upper), 1e-3 fine-tuning (paper)
-    batch_size: int = 1  # measured: batch 1 at lr 2e-3 beats batch 2 at 1e-3 per CPU second
+    batch_size: int = 1  # one scan per step learns most per CPU second
     max_scans: int | None = None
     num_redundant: int = 3  # r
     lambda_cal: float = 0.1
     lambda_syn: float = 1.0
     # None: 0.5 in the open stage (paper), 0.2 in incremental learning (the reference code's
-    # IL value; measured on a 40-scan nuScenes val split, step 1: mIoU 39.4 vs 38.9 at 0.5,
-    # the remaining unknowns' AUPR 14.2 vs 15.3)
+    # IL value; docs/decisions.md, "IL loss")
     p_syn: float | None = None
     synthesis: str = "plain"  # plain | ground | none
     min_points: int = 20
@@ -59,9 +58,8 @@ class TrainConfig:
     # (calibration_offsets): from the second sequential step on; a step from M_o is unchanged
     calibrate_il_teacher: bool = True
     # incremental: L_syn also at the step that leaves no novel class unknown (K_rn empty).
-    # Off: the synthesized unknowns then have no class to stand for and cost the new class
-    # (measured on 40-scan val worlds: KITTI 18 + 1 at 16 epochs, mIoU_novel 21.7 without vs
-    # 14.3 with; nuScenes 12 + 4 at 8 epochs, 19.0 vs 15.0; mIoU_old within a point)
+    # Off: the synthesized unknowns then stand for no class and cost the new one
+    # (docs/decisions.md, "IL loss"); notebook 4 turns it on to show L_syn in IL
     syn_at_last_step: bool = False
     # fine-tuning stages (open, incremental) keep the BatchNorm statistics of their init
     freeze_bn: bool = True

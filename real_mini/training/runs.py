@@ -20,12 +20,12 @@ import dataclasses
 import hashlib
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-from real_mini.errors import ConfigError, FormatError
-
-if TYPE_CHECKING:
-    from real_mini.training.config import TrainConfig
+from real_mini.data.dataset import open_dataset
+from real_mini.data.labels import labels_fingerprint, load_labels
+from real_mini.errors import CheckpointError, ConfigError, FormatError
+from real_mini.model.network import read_checkpoint
+from real_mini.training.config import TrainConfig
 
 #: the file beside ``model.pt`` that holds a finished run's inputs
 RUN_INPUTS = "run_inputs.json"
@@ -57,8 +57,6 @@ def file_digest(path: str | Path | None) -> str | None:
 def labels_digest(path: str | Path | None) -> str | None:
     """Digest of the labels in a ``novel_labels`` file (not of its bytes: a zip holds write
     times); None when there is none or it cannot be read."""
-    from real_mini.data.labels import labels_fingerprint, load_labels
-
     if not path:
         return None
     try:
@@ -79,8 +77,6 @@ def run_key(inputs: dict) -> str:
 
 
 def _data_now(cfg: TrainConfig, name: str) -> str | None:
-    from real_mini.data.dataset import open_dataset
-
     if name == NOVEL_LABELS:
         return labels_digest(cfg.novel_labels)
     try:
@@ -114,9 +110,6 @@ def saved_inputs(run: str | Path) -> dict | None:
     """The inputs a finished run in folder ``run`` saved (None when it has none): its
     ``run_inputs.json``, or those in its ``model.pt`` when the run was stopped between
     the two writes."""
-    from real_mini.errors import CheckpointError
-    from real_mini.model.network import read_checkpoint
-
     try:
         value = json.loads((Path(run) / RUN_INPUTS).read_text())
     except (OSError, json.JSONDecodeError, UnicodeDecodeError):
