@@ -54,15 +54,19 @@ def reads_val(cfg: TrainConfig, known: int) -> bool:
     return cfg.pseudo_unknown_filter or calibrates(cfg, known)
 
 
+def _val_or_say(cfg: TrainConfig, without: str) -> LidarDataset | None:
+    """The val split, or None after saying what the pseudo labels go without."""
+    val, why = open_val(cfg)
+    if val is None:
+        tqdm.write(f"[incremental] no val split ({why}): pseudo labels {without}")
+    return val
+
+
 def teacher_threshold(teacher: RealNet, cfg: TrainConfig, split: Split) -> float | None:
     """The previous model's λ_th (Eq. 10) on the val split, for its pseudo labels; None
     (every point gets its closed-set label) when the data set has no labelled val split."""
-    val, why = open_val(cfg)
-    if val is None:
-        tqdm.write(f"[incremental] no val split ({why}): pseudo labels without the unknown "
-                   "filter")
-        return None
-    return pick_model_threshold(teacher, val, split, cfg.device)
+    val = _val_or_say(cfg, "without the unknown filter")
+    return None if val is None else pick_model_threshold(teacher, val, split, cfg.device)
 
 
 def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split
@@ -72,12 +76,8 @@ def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split
     or None."""
     if not calibrates(cfg, teacher.config.num_promoted):  # M_o has promoted no RC yet
         return None
-    val, why = open_val(cfg)
-    if val is None:
-        tqdm.write(f"[incremental] no val split ({why}): pseudo labels of the IL teacher not "
-                   "calibrated")
-        return None
-    return calibration_offsets(teacher, val, split, cfg.device)
+    val = _val_or_say(cfg, "of the IL teacher not calibrated")
+    return None if val is None else calibration_offsets(teacher, val, split, cfg.device)
 
 
 def given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int
