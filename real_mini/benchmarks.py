@@ -223,11 +223,12 @@ def bench_generation_pool(world: str, n: int, workers: int = 2) -> dict:
 # ------------------------------------------------------------------ model
 def _model(backbone: str = "range_unet", num_redundant: int = 3):
     from real_mini.data.taxonomy import get_split
-    from real_mini.model.network import SENSOR_GEOMETRY, ModelConfig, RealNet
+    from real_mini.data.worlds import get_world
+    from real_mini.model.network import ModelConfig, RealNet
 
     split = get_split("kitti")
     return RealNet(ModelConfig(num_classes=split.num_old, num_redundant=num_redundant,
-                               backbone=backbone, **SENSOR_GEOMETRY["kitti"]))
+                               backbone=backbone, **get_world("kitti").geometry))
 
 
 def _inputs(points_list: list[np.ndarray]):

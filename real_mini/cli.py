@@ -136,12 +136,16 @@ def _bench(a: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from real_mini.data.worlds import WORLDS
+
+    worlds = list(WORLDS)
+    formats = sorted({w.format for w in WORLDS.values()})
     p = argparse.ArgumentParser(prog="real-mini", description=__doc__.splitlines()[0])
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = p.add_subparsers(dest="command", required=True)
 
     g = sub.add_parser("generate", help="generate a synthetic world in a real data format")
-    g.add_argument("--world", choices=("kitti", "nuscenes"), default="kitti")
+    g.add_argument("--world", choices=worlds, default="kitti")
     g.add_argument("--out", required=True)
     g.add_argument("--scans", type=int, default=None, help="train scans (val/test: --val/--test)")
     g.add_argument("--train", type=int, default=40)
@@ -177,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--stage", required=True, choices=("closed", "open", "upper", "incremental"))
     t.add_argument("--data", required=True, help="world or data set root")
     t.add_argument("--out", required=True, help="run folder for checkpoints")
-    t.add_argument("--world", choices=("kitti", "nuscenes"), help="class split (default kitti)")
+    t.add_argument("--world", choices=worlds, help="class split (default kitti)")
     t.add_argument("--init", help="checkpoint to start from (M_c for open, M_o for incremental)")
     t.add_argument("--config", help="JSON file of TrainConfig fields; flags override it")
     t.add_argument("--epochs", type=int)
@@ -224,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="Tab. 1 metrics of checkpoints: JSON + Markdown")
     e.add_argument("--data", required=True)
-    e.add_argument("--world", choices=("kitti", "nuscenes"), default="kitti")
+    e.add_argument("--world", choices=worlds, default="kitti")
     e.add_argument("--closed", help="M_c checkpoint (closed, MSP, ...)")
     e.add_argument("--incremental", nargs="+", metavar="CKPT",
                    help="IL checkpoints (or the upper bound): mIoU_old / novel / all")
@@ -247,10 +251,9 @@ def build_parser() -> argparse.ArgumentParser:
     mode = q.add_mutually_exclusive_group()
     mode.add_argument("--quick", action="store_true", help="reduced run, minutes (default)")
     mode.add_argument("--full", action="store_true", help="the full protocol (hours on a CPU)")
-    q.add_argument("--worlds", nargs="+", default=["kitti", "nuscenes"],
-                   choices=("kitti", "nuscenes"))
+    q.add_argument("--worlds", nargs="+", default=worlds, choices=worlds)
     q.add_argument("--data", help="a real data set root instead of the synthetic world")
-    q.add_argument("--format", choices=("semantickitti", "nuscenes"))
+    q.add_argument("--format", choices=formats)
     q.add_argument("--device", default="cpu")
     q.add_argument("--force", action="store_true", help="retrain runs whose config changed")
     q.add_argument("--ship", metavar="DIR",

@@ -8,7 +8,8 @@ pytest.importorskip("ipywidgets")
 
 from real_mini.data.dataset import open_dataset  # noqa: E402
 from real_mini.data.taxonomy import get_split  # noqa: E402
-from real_mini.model.network import SENSOR_GEOMETRY, ModelConfig, RealNet  # noqa: E402
+from real_mini.data.worlds import get_world  # noqa: E402
+from real_mini.model.network import ModelConfig, RealNet  # noqa: E402
 from real_mini.widgets.explorer import (  # noqa: E402
     COLORINGS,
     Explorer,
@@ -21,7 +22,7 @@ from real_mini.widgets.explorer import (  # noqa: E402
 def _model(split, r: int) -> RealNet:
     torch.manual_seed(r)
     cfg = ModelConfig(num_classes=split.num_old, num_redundant=r, widths=(8, 16, 32),
-                      feat_dim=16, **SENSOR_GEOMETRY["kitti"])
+                      feat_dim=16, **get_world("kitti").geometry)
     return RealNet(cfg).eval()
 
 

@@ -28,7 +28,7 @@ def scans() -> dict[str, list]:
 
 
 def test_world_config_names_and_errors() -> None:
-    assert WORLDS == ("kitti", "nuscenes")
+    assert tuple(WORLDS) == ("kitti", "nuscenes")
     cfg = world_config("kitti")
     assert isinstance(cfg, WorldConfig) and cfg.sensor is HDL64E
     assert world_config("nuscenes").sensor is HDL32E
@@ -62,7 +62,7 @@ def test_scan_arrays_are_well_formed(scans, world: str, lo: int, hi: int) -> Non
         assert set(np.unique(sc.semantic).tolist()) <= set(TAX[world].raw_names)
 
 
-@pytest.mark.parametrize("world", WORLDS)
+@pytest.mark.parametrize("world", list(WORLDS))
 def test_instances_are_consistent(scans, world: str) -> None:
     lut = TAX[world].lut()
     for sc in scans[world]:
@@ -128,3 +128,38 @@ def test_sensor_on_a_plane_keeps_order_range_and_noise() -> None:
     assert 0.8 < len(ret.xyz) / ((el < 0).sum() * HDL64E.n_azimuth) < 0.99  # some dropouts
     assert np.linalg.norm(ret.xyz, axis=1).max() <= HDL64E.max_range + 0.1
     assert ret.remission.min() >= 0 and ret.remission.max() <= 1
+
+
+def test_a_third_world_is_one_registry_entry(tmp_path):
+    """A toy world (KITTI's classes, a 32-beam sensor, no novel objects) registered in
+    one call is generated, offered by the CLI, and trained with its own range image."""
+    import dataclasses
+
+    from real_mini.cli import build_parser
+    from real_mini.data.generate import generate_world
+    from real_mini.data.taxonomy import SPLITS, get_split
+    from real_mini.data.worlds import get_world, register
+    from real_mini.model.network import load_checkpoint
+    from real_mini.training.trainer import TrainConfig, train
+
+    kitti = get_world("kitti")
+    geometry = dict(height=32, width=256, fov_up=10.5, fov_down=-30.5)
+    register(dataclasses.replace(kitti, name="toy", sensor=HDL32E, geometry=geometry,
+                                 place_novel=lambda *args: None))
+    try:
+        root = generate_world("toy", tmp_path / "toy", {"train": 2, "val": 1, "test": 1},
+                              progress=False)
+        assert get_split("toy") is kitti.split
+        assert "toy" in build_parser().parse_args(["generate", "--world", "toy",
+                                                   "--out", "x"]).world
+        scans = [generate_scan(world_config("toy"), s) for s in range(2)]
+        assert all(sc.ring.max() < HDL32E.n_beams for sc in scans)
+        # the toy world is written like KITTI, but keeps its own projection
+        cfg = TrainConfig(stage="closed", data=str(root), out=str(tmp_path / "run"),
+                          world="toy", epochs=1, max_scans=2,
+                          model={"widths": [8, 16], "feat_dim": 16})
+        model, _ = load_checkpoint(train(cfg))
+        assert (model.config.height, model.config.width) == (32, 256)
+    finally:
+        WORLDS.pop("toy", None)
+        SPLITS.pop("toy", None)

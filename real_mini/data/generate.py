@@ -18,7 +18,8 @@ from tqdm.auto import tqdm
 
 from real_mini.data import formats
 from real_mini.data.dataset import read_index
-from real_mini.data.world import WORLDS, generate_scan, world_config
+from real_mini.data.world import generate_scan, world_config
+from real_mini.data.worlds import get_world
 from real_mini.errors import ConfigError
 
 SPLIT_NAMES = ("train", "val", "test")
@@ -35,8 +36,7 @@ def generate_world(
     force: bool = False, progress: bool = True,
 ) -> Path:
     """Generate (or reuse) a world; returns its root folder."""
-    if world not in WORLDS:
-        raise ConfigError(f"unknown world {world!r}; use one of {', '.join(WORLDS)}")
+    fmt = get_world(world).format  # refuses an unknown world
     sizes = dict(DEFAULT_SIZES if sizes is None else sizes)
     bad = {k: v for k, v in sizes.items()
            if k not in SPLIT_NAMES or not isinstance(v, int) or v < 0}
@@ -56,7 +56,6 @@ def generate_world(
     elif root.is_dir() and any(root.iterdir()) and not force:
         raise ConfigError(f"{root} exists and is not a real-mini world; choose an empty --out")
     config = world_config(world)
-    fmt = "semantickitti" if world == "kitti" else "nuscenes"
     index: dict = {"format": fmt, "world": world, "settings": settings, "splits": {}, "scans": {}}
     jobs = [(k, name, i) for k, name in enumerate(SPLIT_NAMES) for i in range(sizes.get(name, 0))]
     for k, name, i in tqdm(jobs, desc=f"generate {world}", disable=not progress):

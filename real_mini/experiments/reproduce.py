@@ -15,6 +15,7 @@ from pathlib import Path
 
 from real_mini.data.formats import write_bytes_atomic
 from real_mini.data.taxonomy import get_split
+from real_mini.data.worlds import WORLDS
 from real_mini.errors import ConfigError
 from real_mini.experiments.incremental import il_markdown, run_il
 from real_mini.experiments.open_world import open_world_markdown, run_open_world
@@ -28,11 +29,12 @@ def reproduce(
     force: bool = False, ship_to: str | None = None,
 ) -> str:
     """Run the experiments; returns the Markdown summary (also written to ``<out>/summary.md``)."""
-    worlds = list(worlds or ["kitti", "nuscenes"])
+    worlds = list(worlds or WORLDS)
     if data is not None:
-        if format is None:
-            raise ConfigError("--data needs --format semantickitti|nuscenes")
-        worlds = ["kitti" if format == "semantickitti" else "nuscenes"]
+        formats = {w.format: name for name, w in WORLDS.items()}
+        if format not in formats:
+            raise ConfigError(f"--data needs --format {'|'.join(formats)}")
+        worlds = [formats[format]]  # real data takes the split of its format's world
     t0 = time.time()
     parts = [f"# real-mini reproduce ({mode})", ""]
     timings = []

@@ -54,14 +54,6 @@ class ModelConfig:
         return cls(**d)
 
 
-#: sensor geometry of each world / data set: the range-image size and field of view.
-SENSOR_GEOMETRY = {
-    "kitti": dict(height=64, width=512, fov_up=3.0, fov_down=-25.0),
-    "semantickitti": dict(height=64, width=512, fov_up=3.0, fov_down=-25.0),
-    "nuscenes": dict(height=32, width=512, fov_up=10.5, fov_down=-30.5),
-}
-
-
 class RealNet(nn.Module):
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()

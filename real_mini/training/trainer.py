@@ -44,9 +44,9 @@ from tqdm.auto import tqdm
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_json_atomic
 from real_mini.data.taxonomy import Split, get_split
+from real_mini.data.worlds import geometry_for_format, get_world
 from real_mini.errors import ConfigError, ResumeMismatch
 from real_mini.model.network import (
-    SENSOR_GEOMETRY,
     ModelConfig,
     RealNet,
     load_checkpoint,
@@ -72,7 +72,8 @@ def build_model(
     cfg: TrainConfig, split: Split, data_format: str
 ) -> tuple[RealNet, RealNet | None]:
     """The stage's model and, for incremental learning, the frozen previous model."""
-    geometry = SENSOR_GEOMETRY["kitti" if data_format == "semantickitti" else data_format]
+    world = get_world(cfg.world)  # real data of another format: that format's geometry
+    geometry = world.geometry if world.format == data_format else geometry_for_format(data_format)
     base = dict(geometry, **cfg.model)
     if cfg.stage == "closed":
         return RealNet(ModelConfig(num_classes=split.num_old, num_redundant=0, **base)), None
