@@ -127,7 +127,7 @@ def _figures(a: argparse.Namespace) -> None:
 
 
 def _bench(a: argparse.Namespace) -> None:
-    from real_mini.benchmarks import run_benchmarks
+    from real_mini.bench import run_benchmarks
 
     r = run_benchmarks(out=a.out, quick=a.quick, plot=a.plot or None,
                        only=tuple(a.only) if a.only else None)

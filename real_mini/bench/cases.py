@@ -1,134 +1,27 @@
-"""Benchmarks against the speed and memory budgets of the project (``real-mini bench``).
-
-Every measurement is repeated; we report the median and the spread (min, max
-and the interquartile range) next to its budget and next to a reference
-measured in the same run on the same machine, so a number is never read
-without its context. Results go to ``<out>/bench.json`` and
-``<out>/bench.md`` (written atomically) and the scaling plot to
-``renders/bench_scaling.png``.
-
-Nothing here is asserted by the unit tests: wall-clock times depend on the
-machine and on its background load, which the report records.
-
-Measured:
-
-* unknown-object synthesis per 120k-point KITTI-world scan
-  (:func:`real_mini.training.synthesis.synthesize_unknowns`) against a plain
-  per-instance Python loop (:func:`naive_synthesis`);
-* world + scan generation (scans/s) with the share of Open3D ray casting;
-* inference latency per full scan and training throughput of ``RealNet``
-  (default :class:`ModelConfig`, KITTI geometry), parameter count, peak RSS;
-* off-screen rendering of 120k points at 1280x720, Open3D vs. the fallback
-  rasteriser, first frame and steady state;
-* scaling: inference time / memory vs. points per scan and training time vs.
-  number of scans.
-"""
+"""The measurements of ``real-mini bench``: synthesis, generation, model, rendering, scaling."""
 
 from __future__ import annotations
 
 import gc
 import os
-import platform
-import resource
 import statistics
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from real_mini.data.formats import write_bytes_atomic, write_json_atomic
-
-#: the budgets of the product brief, on 2 CPU cores and no GPU (benchmarks/README.md)
-BUDGETS = {
-    "synthesis_ms": 1.0,  # <= 1 ms per 120k-point scan
-    "generation_scans_per_s": 20.0,  # >= 20 scans/s
-    "inference_ms": 100.0,  # <= 100 ms per full scan (10 Hz)
-    "render_s": 1.0,  # <= 1 s for 120k points at 1280x720
-    "peak_memory_gb": 3.0,  # <= 3 GB
-    "reproduce_quick_min": 10.0,  # <= 10 min (measured by others: see benchmarks/README.md)
-    "notebooks_min": 10.0,  # <= 10 min (measured by others: see benchmarks/README.md)
-}
-SCALING_POINTS = (30_000, 60_000, 120_000, 240_000)
-
-
-# ------------------------------------------------------------------ helpers
-def summarize(samples: list[float]) -> dict:
-    """Median, min, max and IQR of repeated measurements."""
-    xs = sorted(float(x) for x in samples)
-    q = np.percentile(xs, [25, 75]) if len(xs) > 1 else (xs[0], xs[0])
-    return {"median": statistics.median(xs), "min": xs[0], "max": xs[-1],
-            "iqr": float(q[1] - q[0]), "n": len(xs)}
-
-
-def repeat(fn: Callable[[], object], n: int, warmup: int = 1) -> list[float]:
-    """Seconds per call of ``fn`` over ``n`` timed calls after ``warmup`` untimed ones."""
-    for _ in range(warmup):
-        fn()
-    out = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return out
-
-
-def peak_rss_gb() -> float:
-    """Peak resident memory of this process so far (Linux: ru_maxrss in KiB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-
-
-def reset_peak_rss() -> bool:
-    """Reset the kernel's peak-RSS mark (Linux ``clear_refs`` 5); False where unsupported."""
-    try:
-        with open("/proc/self/clear_refs", "w") as fh:
-            fh.write("5")
-        return True
-    except OSError:
-        return False
-
-
-def peak_rss_since_reset_gb() -> float:
-    """Peak RSS since :func:`reset_peak_rss` (VmHWM); the process peak where unsupported."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 2**20
-    except OSError:
-        pass
-    return peak_rss_gb()
-
-
-def rss_gb() -> float:
-    import psutil
-
-    return psutil.Process().memory_info().rss / 2**30
-
-
-def machine() -> dict:
-    import torch
-
-    return {"cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(),
-            "load_average_1min": round(os.getloadavg()[0], 2), "python": platform.python_version(),
-            "torch": torch.__version__, "platform": platform.platform(),
-            "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "(unset)"),
-            "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "(unset)")}
-
-
-def kitti_scan(seed: int = 0):
-    from real_mini.data import world as W
-
-    return W.generate_scan(W.world_config("kitti"), seed)
-
-
-def resize_scan(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Subsample (n < N) or duplicate with 1 cm jitter (n > N) a scan to ``n`` points."""
-    if n <= len(points):
-        return points[np.sort(rng.choice(len(points), n, replace=False))]
-    extra = points[rng.integers(0, len(points), n - len(points))].copy()
-    extra[:, :3] += rng.normal(0, 0.01, (len(extra), 3)).astype(np.float32)
-    return np.concatenate([points, extra])
+from real_mini.bench.measure import (
+    BUDGETS,
+    SCALING_POINTS,
+    kitti_scan,
+    peak_rss_gb,
+    peak_rss_since_reset_gb,
+    repeat,
+    reset_peak_rss,
+    resize_scan,
+    rss_gb,
+    summarize,
+)
 
 
 # ------------------------------------------------------------------ synthesis
@@ -425,121 +318,3 @@ def plot_scaling(scaling: dict, path: str | os.PathLike) -> Path:
         ax.grid(alpha=0.3)
     fig.tight_layout()
     return save_png(fig, path)
-
-
-# ------------------------------------------------------------------ report
-def _fmt(s: dict, unit: str = "", digits: int = 1) -> str:
-    return (f"{s['median']:.{digits}f}{unit} (min {s['min']:.{digits}f}, max "
-            f"{s['max']:.{digits}f}, IQR {s['iqr']:.{digits}f}; n={s['n']})")
-
-
-def markdown(r: dict) -> str:
-    m = r["machine"]
-    rows = ["| item | measured: median (spread) | budget | reference (same run) | within |",
-            "|---|---|---|---|---|"]
-    if "synthesis" in r:
-        s = r["synthesis"]
-        rows.append(f"| unknown-object synthesis, {s['points']:,}-point scan, "
-                    f"{s['syn_instances']} instances, p_syn=1 | "
-                    f"{_fmt(s['vectorised_ms'], ' ms', 3)}"
-                    f" | <= 1 ms | naive per-instance loop {_fmt(s['naive_loop_ms'], ' ms', 2)} | "
-                    f"{'yes' if s['vectorised_ms']['median'] <= 1 else 'NO'} |")
-    for g in r.get("generation", []):
-        rows.append(f"| world + scan generation ({g['world']}, {g['mean_points']:,.0f} pts), "
-                    f"1 process | {g['scans_per_s']:.1f} scans/s; "
-                    f"{_fmt(g['ms_per_scan'], ' ms/scan', 0)} | >= 20 scans/s | ray casting "
-                    f"{100 * g['ray_cast_share']:.0f} % ({g['ray_cast_ms']['median']:.0f} ms) | "
-                    f"{'yes' if g['scans_per_s'] >= 20 else 'NO'} |")
-    if "generation_pool" in r:
-        g = r["generation_pool"]
-        rows.append(f"| world + scan generation ({g['world']}), {g['workers']} processes | "
-                    f"{g['scans_per_s']:.1f} scans/s | >= 20 scans/s | 1-process row above | "
-                    f"{'yes' if g['scans_per_s'] >= 20 else 'NO'} |")
-    model = r.get("model", {})
-    for name, b in model.items():
-        others = [(k, o) for k, o in model.items()
-                  if o["backbone"] == b["backbone"] and o["threads"] != b["threads"]]
-        ref_inf = "; ".join(f"{o['threads']} thread(s): {o['inference_ms']['median']:.0f} ms"
-                            for _, o in others) or "-"
-        ref_tr = "; ".join(f"{o['threads']} thread(s): {o['train_scans_per_s']:.2f} scans/s"
-                           for _, o in others) or "-"
-        rows.append(f"| inference, {name} ({b['parameters']:,} params), one {b['points']:,}-pt "
-                    f"scan | {_fmt(b['inference_ms'], ' ms', 0)} | <= 100 ms | {ref_inf} | "
-                    f"{'yes' if b['inference_ms']['median'] <= 100 else 'NO'} |")
-        rows.append(f"| training, {name}, batch of 2 scans (fwd + bwd + Adam) | "
-                    f"{b['train_scans_per_s']:.2f} scans/s; "
-                    f"{_fmt(b['train_s_per_batch'], ' s/batch', 2)} | (none) | {ref_tr} | - |")
-        peak = max(b["inference_peak_rss_gb"], b["train_peak_rss_gb"])
-        rows.append(f"| peak memory (RSS), {name} | inference {b['inference_peak_rss_gb']:.2f} GB, "
-                    f"training {b['train_peak_rss_gb']:.2f} GB | <= 3 GB | RSS with the model "
-                    f"loaded {b['rss_before_gb']:.2f} GB | {'yes' if peak <= 3 else 'NO'} |")
-    if "render" in r:
-        rd = r["render"]
-        fb = rd["fallback"]
-        for name in ("open3d", "fallback"):
-            x = rd[name]
-            if not x.get("available"):
-                rows.append(f"| render {rd['points']:,} pts {rd['size']}, {name} | unavailable "
-                            f"({x['reason']}) | <= 1 s | - | - |")
-                continue
-            ref = (f"fallback steady {fb['steady_s']['median']:.2f} s" if name == "open3d"
-                   else "Open3D row above")
-            rows.append(f"| render {rd['points']:,} pts {rd['size']}, {name} | first frame "
-                        f"{x['first_frame_s']:.2f} s; steady {_fmt(x['steady_s'], ' s', 2)} | "
-                        f"<= 1 s | {ref} | "
-                        f"{'yes' if x['steady_s']['median'] <= 1 else 'NO'} |")
-            if "render_process_rss_mb" in x:
-                grown, limit = x["render_process_growth_mb"], x["recycle_limit_mb"]
-                rows.append(f"| render process memory after the frames above | "
-                            f"{x['render_process_rss_mb']:.0f} MB (grown {grown:.0f} MB, "
-                            f"{x['render_processes_started']} started) | recycled past "
-                            f"{limit:.0f} MB | - | {'yes' if grown <= limit + 100 else 'NO'} |")
-    if "scaling" in r:
-        for x in r["scaling"]["inference"]:
-            rows.append(f"| scaling: inference at {x['points']:,} pts | "
-                        f"{_fmt(x['ms'], ' ms', 0)}; peak RSS {x['peak_rss_gb']:.2f} GB "
-                        f"(before {x['rss_before_gb']:.2f}) | <= 100 ms, 3 GB | 120k row | "
-                        f"{'yes' if x['ms']['median'] <= 100 else 'NO'} |")
-        for x in r["scaling"]["training"]:
-            rows.append(f"| scaling: one training epoch of {x['scans']} scans (batch 2) | "
-                        f"{x['epoch_s']['median']:.2f} s (n={x['epoch_s']['n']}); peak RSS "
-                        f"{x['peak_rss_gb']:.2f} GB | (none) | smallest row | - |")
-    rows.append("| `reproduce --quick`, by stage | see benchmarks/README.md | <= 10 min | - | - |")
-    rows.append("| notebook suite under nbval | see benchmarks/README.md | <= 10 min | - | - |")
-    head = (f"Measured {r['started']} on {m['cpus']} CPUs ({m['platform']}), torch "
-            f"{m['torch']} with {m['torch_threads']} threads, OMP_WAIT_POLICY "
-            f"{m['OMP_WAIT_POLICY']}; load average (1 min) "
-            f"{m['load_average_1min']} at the start and {r['load_average_end']} at the end"
-            f"{' (--quick)' if r['quick'] else ''}; total {r['seconds']:.0f} s.\n\n")
-    return head + "\n".join(rows) + "\n"
-
-
-def run_benchmarks(out: str | os.PathLike = "benchmarks/results", quick: bool = False,
-                   plot: str | os.PathLike | None = "renders/bench_scaling.png",
-                   only: tuple[str, ...] | None = None) -> dict:
-    """Run the benchmarks; write ``bench.json`` / ``bench.md`` under ``out``; return the results."""
-    t0 = time.perf_counter()
-    repeats = 3 if quick else 7
-    want = set(only or ("synthesis", "generation", "model", "render", "scaling"))
-    r: dict = {"started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
-               "quick": quick, "machine": machine(), "budgets": BUDGETS}
-    if "synthesis" in want:
-        r["synthesis"] = bench_synthesis(repeats)
-    if "generation" in want:
-        r["generation"] = [bench_generation(w, 8 if quick else 40) for w in ("kitti", "nuscenes")]
-        r["generation_pool"] = bench_generation_pool("kitti", 8 if quick else 40)
-    if "model" in want:
-        r["model"] = bench_model(repeats)
-    if "render" in want:
-        r["render"] = bench_render(repeats)
-    if "scaling" in want:
-        r["scaling"] = bench_scaling(2 if quick else 5, (2, 4) if quick else (2, 4, 8))
-        if plot:
-            r["plot"] = str(plot_scaling(r["scaling"], plot))
-    r["seconds"] = time.perf_counter() - t0
-    r["load_average_end"] = round(os.getloadavg()[0], 2)
-    r["markdown"] = markdown(r)
-    out = Path(out)
-    write_json_atomic(out / "bench.json", r)
-    write_bytes_atomic(out / "bench.md", r["markdown"].encode())
-    return r
