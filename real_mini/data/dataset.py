@@ -25,7 +25,7 @@ import numpy as np
 
 from real_mini.data import formats
 from real_mini.data.scan import Scan
-from real_mini.data.taxonomy import IGNORE, Split, Taxonomy, get_taxonomy
+from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split, Taxonomy, get_taxonomy
 from real_mini.errors import ConfigError, FormatError
 
 #: SemanticKITTI's official sequences (the test sequences 11-21 carry no labels,
@@ -72,6 +72,13 @@ def model_labels(
     train = split.taxonomy.lut()[scan.semantic]
     train = np.where(train < 0, 0, train)
     return stage_lut(split, stage, step, known)[train]
+
+
+def most_novel_scan(data: LidarDataset, split: Split) -> int:
+    """Index of the scan with the most novel (eval-unknown) points: the one the figures show."""
+    counts = [int((model_labels(data[i], split, "eval") == UNKNOWN).sum())
+              for i in range(len(data))]
+    return int(np.argmax(counts))
 
 
 @dataclass

@@ -19,11 +19,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from real_mini.data.dataset import model_labels, open_dataset
+from real_mini.data.dataset import model_labels, most_novel_scan, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import UNKNOWN, Split, get_split
 from real_mini.evaluation.evaluate import (
@@ -143,9 +142,7 @@ def sequential_plot(steps: list[dict], table: dict, split: Split) -> Figure:
 def render_strip(result: dict, oseg: dict, split: Split, test, path: Path,
                  device: str = "cpu") -> Path:
     """Paper Fig. 1 / 7: GT | closed-set | open-set | after each IL step, unknown in pink."""
-    counts = [int((model_labels(test[i], split, "eval") == UNKNOWN).sum())
-              for i in range(len(test))]
-    scan = test[int(np.argmax(counts))]
+    scan = test[most_novel_scan(test, split)]
     gt = model_labels(scan, split, "eval", step=len(split.novel))
     m_c, _ = load_checkpoint(oseg["checkpoints"]["closed"])
     closed = predict_scan(m_c, scan, "msp", split.num_old, device)["pred"]

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
+from real_mini.data.dataset import LidarDataset, model_labels, most_novel_scan, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.generate import generate_world
 from real_mini.data.taxonomy import UNKNOWN, Split, get_split
@@ -225,9 +225,7 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
 def render_comparison(m_c, m_o, test: LidarDataset, split: Split, rows: dict, path: Path,
                       device: str = "cpu") -> Path:
     """GT | closed-set | MSP open-set | REAL open-set on the test scan with most novel points."""
-    counts = [int((model_labels(test[i], split, "eval") == UNKNOWN).sum())
-              for i in range(len(test))]
-    scan = test[int(np.argmax(counts))]
+    scan = test[most_novel_scan(test, split)]
     gt = model_labels(scan, split, "eval")
     msp = predict_scan(m_c, scan, "msp", split.num_old, device)
     real = predict_scan(m_o, scan, "real", split.num_old, device)

@@ -1,0 +1,86 @@
+"""Helpers of the course notebooks (``notebooks/0*.ipynb``): small, seeded, CPU-sized.
+
+Notebooks call these so that no cell carries more than a few lines of logic.
+Every figure uses one image size (:data:`RENDER_SIZE`), so the process-wide
+Open3D renderer is never resampled.
+
+One module per notebook (``scenes``, ``closed``, ``redundancy``, ``incremental``,
+``loop``) and what they share (``common``); notebooks use them as
+``from real_mini.experiments import course as C``.
+"""
+
+from real_mini.data.dataset import most_novel_scan
+from real_mini.experiments.course.closed import (
+    confidence_gap,
+    failure_figure,
+    method_scores,
+    novel_confusion,
+    score_table,
+    val_threshold,
+)
+from real_mini.experiments.course.common import (
+    CHECKPOINTS,
+    RENDER_SIZE,
+    REPO,
+    TINY_MODEL,
+    TINY_SIZES,
+    WORK,
+    load_or_train,
+    tiny_world,
+)
+from real_mini.experiments.course.incremental import (
+    closed_predictions_figure,
+    il_table,
+    pseudo_label_figure,
+    pseudo_label_sweep,
+    synthetic_unknown_auroc,
+    unknown_filter_report,
+)
+from real_mini.experiments.course.loop import (
+    box_edges,
+    discover_scan,
+    discovery_figure,
+    loop_plot,
+    loop_strip,
+    object_table,
+    open_world_loop,
+)
+from real_mini.experiments.course.redundancy import describe_logits, fit_logits, synthesis_figure
+from real_mini.experiments.course.scenes import render_views, scan_summary, side_by_side
+
+__all__ = [
+    "CHECKPOINTS",
+    "RENDER_SIZE",
+    "REPO",
+    "TINY_MODEL",
+    "TINY_SIZES",
+    "WORK",
+    "box_edges",
+    "closed_predictions_figure",
+    "confidence_gap",
+    "describe_logits",
+    "discover_scan",
+    "discovery_figure",
+    "failure_figure",
+    "fit_logits",
+    "il_table",
+    "load_or_train",
+    "loop_plot",
+    "loop_strip",
+    "method_scores",
+    "most_novel_scan",
+    "novel_confusion",
+    "object_table",
+    "open_world_loop",
+    "pseudo_label_figure",
+    "pseudo_label_sweep",
+    "render_views",
+    "scan_summary",
+    "score_table",
+    "side_by_side",
+    "synthesis_figure",
+    "synthetic_unknown_auroc",
+    "tiny_world",
+    "unknown_filter_report",
+    "val_threshold",
+]
