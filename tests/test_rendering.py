@@ -349,3 +349,26 @@ def test_figure_palette_keeps_pink_for_unknown_and_every_class_apart(world):
     own = split.model_palette().astype(np.int64)
     car = split.model_classes.index("car")
     assert (pal[car] == own[car]).all()
+
+
+def test_an_interrupted_request_never_leaves_a_stale_frame(o3d_ready: None, monkeypatch) -> None:
+    """Ctrl-C / a notebook interrupt between sending points and reading the image: the reply
+    of that request must not become the answer to the next one."""
+    xyz, rgb = _scene()
+    srv = server_mod.RenderServer()
+    try:
+        ref = srv.render(xyz, rgb, CAM, W, H, 2, (255, 255, 255))
+        other = Camera.chase(distance=12.0, height=6.0, look_ahead=6.0)
+        real_receive = srv._receive
+
+        def interrupted(what):
+            monkeypatch.setattr(srv, "_receive", real_receive)
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(srv, "_receive", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            srv.render(xyz, rgb, other, W, H, 2, (255, 255, 255))
+        assert np.array_equal(srv.render(xyz, rgb, CAM, W, H, 2, (255, 255, 255)), ref)
+        assert srv.started == 2  # the child that was out of step was replaced
+    finally:
+        srv.stop()

@@ -128,3 +128,20 @@ def test_threshold_metrics_match_unknown_prf(explorer):
     flagged, unk = p.score[keep] >= 0.5, p.gt[keep] == 0
     tp = np.sum(flagged & unk)
     assert m["iou"] == pytest.approx(tp / max(np.sum(flagged | unk), 1))
+
+
+def test_the_drawing_thread_ends_when_idle_and_comes_back(explorer, monkeypatch):
+    import time
+
+    from real_mini.widgets import explorer as explorer_mod
+
+    monkeypatch.setattr(explorer_mod, "IDLE_EXIT_S", 0.2)
+    explorer.elevation.value = 40  # the next wait of the drawing thread is a short one
+    assert explorer.wait()
+    deadline = time.monotonic() + 60
+    while explorer._thread is not None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert explorer._thread is None, "an idle drawing thread keeps its explorer alive"
+    n = explorer.renders
+    explorer.elevation.value = 45  # a later move starts a new one
+    assert explorer.wait() and explorer.renders == n + 1 and explorer._thread is not None

@@ -30,10 +30,12 @@ import atexit
 import os
 import pickle
 import select
+import signal
 import subprocess
 import sys
 import tempfile
 import threading
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +97,8 @@ def _render(renderer, canvas, req: dict) -> np.ndarray:
 def main() -> None:
     """Child entry point: ``python -m real_mini.rendering.server WIDTH HEIGHT``."""
     width, height = int(sys.argv[1]), int(sys.argv[2])
+    # a notebook's interrupt is for the kernel; the parent ends this process when it must
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # the protocol keeps the original stdout; C-level prints go to stderr
     out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
@@ -130,15 +134,33 @@ class RenderServer:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
+        me = weakref.ref(self)
+
+        def forget() -> None:
+            alive = me()
+            if alive is not None:
+                alive._forget_after_fork()
+
+        os.register_at_fork(after_in_child=forget)
         self._proc: subprocess.Popen | None = None
         self._ready = False  # the child said it has its renderer
-        self._pid = os.getpid()  # a forked copy of this object must not share the pipes
         self._log = None  # the child's stderr, read back when it fails
         self.canvas: tuple[int, int] | None = None  # fixed by the first request
         self.base_rss_mb = 0.0
         self.rss_mb = 0.0  # the child's memory after its last image
         self.started = 0  # children started so far (recycling adds one each time)
         self.renders = 0
+
+    def _forget_after_fork(self) -> None:
+        """In a forked process: the parent's child and pipes are not ours; start afresh."""
+        self._lock = threading.Lock()
+        for f in (getattr(self._proc, "stdin", None), getattr(self._proc, "stdout", None)):
+            if f is not None:
+                try:
+                    f.close()  # this process's copy of the descriptor only
+                except OSError:
+                    pass
+        self._proc, self._ready, self._log = None, False, None
 
     # -------------------------------------------------------------- lifecycle
     def _spawn(self) -> None:
@@ -150,10 +172,14 @@ class RenderServer:
         # the child imports this package even when it is not installed
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-        self._proc = subprocess.Popen(
-            [sys.executable, "-m", "real_mini.rendering.server", *map(str, self.canvas)],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, env=env,
-        )
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "real_mini.rendering.server", *map(str, self.canvas)],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, env=env,
+                start_new_session=True,  # Ctrl-C in a terminal is for the parent
+            )
+        except OSError as exc:
+            raise RenderError(f"could not start the Open3D render process ({exc})") from exc
         self._ready = False
         self.started += 1
 
@@ -164,43 +190,56 @@ class RenderServer:
 
     def stop(self) -> None:
         """End the child (it is started again by the next request)."""
-        proc, self._proc = self._proc, None
+        # a request in flight ends first; at interpreter exit do not wait for ever
+        locked = self._lock.acquire(timeout=15)
+        try:
+            self._end(kill=False)
+        finally:
+            if locked:
+                self._lock.release()
+
+    def _end(self, kill: bool) -> int | None:
+        """Close the pipes and reap the child (killed when ``kill``); its exit status."""
+        proc, self._proc, self._ready = self._proc, None, False
         if proc is None:
-            return
+            return None
         try:
             proc.stdin.close()
-            proc.wait(timeout=10)
-        except (OSError, subprocess.TimeoutExpired):
-            proc.kill()
-            proc.wait()
-        finally:
-            proc.stdout.close()
+        except OSError:
+            pass
+        proc.stdout.close()  # a child blocked writing a reply sees EPIPE and exits
+        if not kill:
+            try:
+                return proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
+        proc.kill()
+        return proc.wait()
 
     def _fail(self, what: str) -> RenderError:
-        proc, tail = self._proc, ""
+        """Kill the child (the next request starts a fresh one) and describe why."""
+        tail = ""
         if self._log is not None:
             self._log.seek(0)
             lines = self._log.read().decode(errors="replace").strip().splitlines()
             tail = next((ln for ln in reversed(lines) if ln.strip()), "")[:200]
-        if proc is not None:
-            proc.kill()
-            proc.wait()
-            code = proc.returncode
-            self._proc = None
+        code = self._end(kill=True)
+        if code is not None:
             what = f"{what}: the render process ended with status {code}"
         return RenderError(f"{what}{f' ({tail})' if tail else ''}")
 
     def _receive(self, what: str) -> dict:
         out = self._proc.stdout
-        ready, _, _ = select.select([out], [], [], TIMEOUT_S)
-        if not ready:
+        poll = select.poll()
+        poll.register(out, select.POLLIN | select.POLLHUP)
+        if not poll.poll(TIMEOUT_S * 1000):
             raise self._fail(f"{what} took more than {TIMEOUT_S:.0f} s")
         try:
             msg = pickle.load(out)
-        except (EOFError, pickle.UnpicklingError, OSError) as exc:
+        except (EOFError, pickle.UnpicklingError, OSError, ValueError) as exc:
             raise self._fail(what) from exc
         if "error" in msg:
-            raise RenderError(f"{what}: {msg['error']}")
+            raise self._fail(f"{what}: {msg['error']}")
         return msg
 
     # ---------------------------------------------------------------- request
@@ -211,20 +250,26 @@ class RenderServer:
                "width": width, "height": height, "point_size": float(point_size),
                "background": tuple(int(v) for v in background)}
         with self._lock:
-            if self._pid != os.getpid():  # inherited through fork: start a child of our own
-                self._proc, self._log, self._pid = None, None, os.getpid()
             if self.canvas is None:
                 self.canvas = (width, height)
             if self._proc is None:
                 self._spawn()
-            if not self._ready:
-                self._await_ready()
             try:
-                pickle.dump(req, self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
-                self._proc.stdin.flush()
-            except OSError as exc:
-                raise self._fail("sending points to the Open3D renderer") from exc
-            msg = self._receive("Open3D rendering")
+                if not self._ready:
+                    self._await_ready()
+                try:
+                    pickle.dump(req, self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+                    self._proc.stdin.flush()
+                except OSError as exc:
+                    raise self._fail("sending points to the Open3D renderer") from exc
+                msg = self._receive("Open3D rendering")
+            except RenderError:
+                raise
+            except BaseException:
+                # interrupted half-way (KeyboardInterrupt): the reply may still come, so
+                # this child is out of step with us; the next request starts a fresh one
+                self._end(kill=True)
+                raise
             self.rss_mb = float(msg["rss_mb"])
             self.renders += 1
             if self.rss_mb - self.base_rss_mb > RECYCLE_MB:
@@ -235,6 +280,14 @@ class RenderServer:
 
 _server: RenderServer | None = None
 _server_lock = threading.Lock()
+
+
+def _new_lock_after_fork() -> None:
+    global _server_lock
+    _server_lock = threading.Lock()
+
+
+os.register_at_fork(after_in_child=_new_lock_after_fork)
 
 
 def server() -> RenderServer:

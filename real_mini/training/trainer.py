@@ -245,7 +245,10 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
             stale.unlink()
     if cfg.resume and last.exists():
         payload = read_checkpoint(last)
-        diff = runs.differences(payload.get("run_inputs"), cfg)
+        if payload.get("run_key") != meta["run_key"]:  # this run's inputs, as read above
+            diff = runs.differences(payload.get("run_inputs"), cfg) or ["its inputs changed"]
+        else:
+            diff = []
         if diff:  # a resumed schedule or BN mode would silently change half-way
             raise ResumeMismatch(f"{last} was started with other inputs ({'; '.join(diff)}); "
                                  "resume it with the same settings, or choose another --out "

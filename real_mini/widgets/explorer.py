@@ -46,6 +46,8 @@ from real_mini.rendering.renderer import fallback_reason, render_points
 from real_mini.rendering.views import prediction_colors, prediction_legend
 
 COLORINGS = ("ground truth", "closed-set", "open-set", "unknown score")
+#: seconds the drawing thread waits for a new slider value before it ends
+IDLE_EXIT_S = 60.0
 SCORE_CMAP = "viridis"
 
 
@@ -243,15 +245,30 @@ class Explorer:
                 while not self._dirty:
                     self._drawing = False
                     self._wake.notify_all()  # wake wait()
-                    self._wake.wait()
+                    # idle for a while: end, so a replaced explorer can be freed
+                    if not self._wake.wait(timeout=IDLE_EXIT_S) and not self._dirty:
+                        self._thread = None
+                        return
                 self._dirty, self._drawing = False, True
+            try:
+                self._draw_or_say()
+            finally:
+                with self._wake:
+                    self._drawing = False
+
+    def _draw_or_say(self) -> None:
+        """One frame; a failure becomes the widget's text (a dead kernel loses the session)."""
+        with self._draw_lock:
             try:
                 self.refresh()
                 self.error = None
-            except Exception as exc:  # a dead kernel loses the student's session
+            except Exception as exc:
                 self.error = f"{type(exc).__name__}: {exc}"
-                self.text.value = (f"<span style='color:#b00020'><b>could not draw this view"
-                                   f"</b>: {html.escape(self.error)}</span>")
+                try:
+                    self.text.value = (f"<span style='color:#b00020'><b>could not draw this "
+                                       f"view</b>: {html.escape(self.error)}</span>")
+                except Exception:  # the widget itself is gone (its comm closed)
+                    pass
 
     def wait(self, timeout: float = 60.0) -> bool:
         """Block until the drawing thread has shown the latest state (True) or time ran out."""
@@ -291,7 +308,7 @@ class Explorer:
                 getattr(self, k).value = v
         finally:
             self._busy = False
-        self.refresh()
+            self.refresh()  # also when a value was refused: what did change is drawn
         return self
 
     def snapshot(self):
