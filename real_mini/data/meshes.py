@@ -89,9 +89,7 @@ def merge(parts):
     return np.concatenate(vs), np.concatenate(fs), np.concatenate(tags)
 
 
-# Tags of template triangles: what material they are and which role-part they belong to.
-
-
+@cache
 def grid_faces(nx: int, ny: int):
     i, j = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), indexing="ij")
     a = (i * ny + j).ravel()

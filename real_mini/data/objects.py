@@ -13,6 +13,7 @@ import numpy as np
 
 from real_mini.data.meshes import box, cyl, grid_faces, hexa, ico, merge
 
+# Tags of template triangles: what material they are and which role-part they belong to.
 T_BODY, T_GLASS, T_WHEEL, T_LIGHT, T_SECOND = 0, 1, 2, 3, 4
 
 
@@ -183,9 +184,6 @@ def _bush_variants():
     rng = np.random.default_rng(99)
     v1, f1 = ico(1)
     return [merge([(v1 * rng.uniform(0.75, 1.2, (len(v1), 1)), f1, T_BODY)]) for _ in range(6)]
-
-
-@cache
 
 
 @cache

@@ -31,7 +31,9 @@ def reproduce(
     """Run the experiments; returns the Markdown summary (also written to ``<out>/summary.md``)."""
     worlds = list(worlds or WORLDS)
     if data is not None:
-        formats = {w.format: name for name, w in WORLDS.items()}
+        formats: dict[str, str] = {}
+        for name, w in WORLDS.items():  # the first world of a format, as geometry_for_format
+            formats.setdefault(w.format, name)
         if format not in formats:
             raise ConfigError(f"--data needs --format {'|'.join(formats)}")
         worlds = [formats[format]]  # real data takes the split of its format's world
