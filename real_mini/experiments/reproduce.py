@@ -15,8 +15,7 @@ from pathlib import Path
 
 from real_mini.data.formats import write_bytes_atomic
 from real_mini.data.taxonomy import get_split
-from real_mini.data.worlds import WORLDS
-from real_mini.errors import ConfigError
+from real_mini.data.worlds import WORLDS, world_for_format
 from real_mini.experiments.incremental import il_markdown, run_il
 from real_mini.experiments.open_world import open_world_markdown, run_open_world
 from real_mini.experiments.oseg import oseg_markdown, run_oseg
@@ -31,12 +30,7 @@ def reproduce(
     """Run the experiments; returns the Markdown summary (also written to ``<out>/summary.md``)."""
     worlds = list(worlds or WORLDS)
     if data is not None:
-        formats: dict[str, str] = {}
-        for name, w in WORLDS.items():  # the first world of a format, as geometry_for_format
-            formats.setdefault(w.format, name)
-        if format not in formats:
-            raise ConfigError(f"--data needs --format {'|'.join(formats)}")
-        worlds = [formats[format]]  # real data takes the split of its format's world
+        worlds = [world_for_format(format).name]  # real data takes its format's world split
     t0 = time.time()
     parts = [f"# real-mini reproduce ({mode})", ""]
     timings = []

@@ -44,7 +44,7 @@ from tqdm.auto import tqdm
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_json_atomic
 from real_mini.data.taxonomy import Split, get_split
-from real_mini.data.worlds import geometry_for_format, get_world
+from real_mini.data.worlds import get_world, world_for_format
 from real_mini.errors import ConfigError, ResumeMismatch
 from real_mini.model.network import (
     ModelConfig,
@@ -73,7 +73,9 @@ def build_model(
 ) -> tuple[RealNet, RealNet | None]:
     """The stage's model and, for incremental learning, the frozen previous model."""
     world = get_world(cfg.world)  # real data of another format: that format's geometry
-    geometry = world.geometry if world.format == data_format else geometry_for_format(data_format)
+    if world.format != data_format:
+        world = world_for_format(data_format)
+    geometry = world.geometry
     base = dict(geometry, **cfg.model)
     if cfg.stage == "closed":
         return RealNet(ModelConfig(num_classes=split.num_old, num_redundant=0, **base)), None

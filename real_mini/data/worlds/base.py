@@ -52,10 +52,11 @@ def get_world(name: str) -> World:
     return WORLDS[name]
 
 
-def geometry_for_format(fmt: str) -> dict:
-    """The range-image geometry of data in ``fmt`` (a world's, or real data of that format)."""
+def world_for_format(fmt: str | None) -> World:
+    """The first registered world written in ``fmt``: its split and range-image geometry are
+    those of real data in that format."""
     for w in WORLDS.values():
-        if w.format == fmt or w.name == fmt:
-            return w.geometry
-    raise ConfigError(f"no world is written in format {fmt!r}; known: "
-                      f"{', '.join(sorted({w.format for w in WORLDS.values()}))}")
+        if w.format == fmt:
+            return w
+    known = "|".join(dict.fromkeys(w.format for w in WORLDS.values()))
+    raise ConfigError(f"no world is written in format {fmt!r}; use --format {known}")
