@@ -136,6 +136,7 @@ def _bench(a: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from real_mini.bench.measure import CASES
     from real_mini.data.worlds import WORLDS
 
     worlds = list(WORLDS)
@@ -264,9 +265,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", default="benchmarks/results", help="folder for bench.json / .md")
     b.add_argument("--quick", action="store_true", help="fewer repeats (about two minutes)")
     b.add_argument("--plot", default="renders/bench_scaling.png",
-                   help="scaling plot PNG ('' for none)")
-    b.add_argument("--only", nargs="+",
-                   choices=("synthesis", "generation", "model", "render", "scaling"))
+                   help="scaling plot PNG ('' for none); the learning curve goes beside it "
+                        "(bench_learning.png)")
+    b.add_argument("--only", nargs="+", choices=CASES,
+                   help="measure only these (learning: about 40 min, --quick: 5 min)")
     b.set_defaults(func=_bench)
     return p
 

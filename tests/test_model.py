@@ -105,3 +105,63 @@ def test_corrupt_truncated_and_malicious_checkpoints(tmp_path):
 def test_default_size_budget():
     model = RealNet(ModelConfig(num_classes=18, num_redundant=3))
     assert model.num_parameters() <= 1_000_000
+
+
+@pytest.mark.parametrize("backbone", ["range_resunet", "range_unet"])
+def test_a_subset_of_points_gets_exactly_their_features(backbone):
+    """Training computes the loss of a point sample: the same logits the full scan gives them."""
+    torch.manual_seed(0)
+    model = RealNet(ModelConfig(num_classes=18, num_redundant=3, backbone=backbone,
+                                **SMALL)).eval()
+    pts, b = _points()
+    subset = torch.tensor([3, 7, 100, 499])
+    with torch.no_grad():
+        full, part = model(pts, b, 1), model(pts, b, 1, subset)
+    assert torch.allclose(full.normal[subset], part.normal, atol=1e-6)
+    assert torch.allclose(full.redundant[subset], part.redundant, atol=1e-6)
+
+
+def test_surface_features_see_no_heading():
+    """Rotating a scan about z by whole pixels only shifts the columns of the default
+    backbone's input image (x and y themselves change)."""
+    import math
+
+    from real_mini.bench.measure import kitti_scan
+    from real_mini.model.projection import (
+        point_features,
+        project,
+        scatter_mean_image,
+        surface_features,
+    )
+
+    h, w, up, down = 64, 512, 3.0, -25.0
+    pts = torch.from_numpy(kitti_scan(0).points)
+
+    def image(p):
+        row, col, rng = project(p[:, :3], h, w, up, down)
+        raw = scatter_mean_image(point_features(p, rng), torch.zeros(len(p), dtype=torch.long),
+                                 row, col, 1, h, w)
+        return raw, surface_features(raw)
+
+    def rotate(p, a):
+        out = p.clone()
+        out[:, 0] = math.cos(a) * p[:, 0] - math.sin(a) * p[:, 1]
+        out[:, 1] = math.sin(a) * p[:, 0] + math.cos(a) * p[:, 1]
+        return out
+
+    # the sensor's 2048 azimuth steps put a quarter of the points on pixel borders: half a
+    # step off them, then 16 pixel columns further
+    half_step = math.pi / 2048
+    pts = rotate(pts, half_step)
+    rot = rotate(pts, 2 * math.pi * 16 / w)
+    (raw0, f0), (raw1, f1) = image(pts), image(rot)
+    shifted = torch.roll(f0, shifts=-16, dims=3)
+    inner = (slice(None), slice(None), slice(1, -1), slice(2, -2))  # no wrap-around borders
+    same = (shifted[inner] - f1[inner]).abs() < 1e-3
+    assert same.float().mean() > 0.995
+    assert (torch.roll(raw0, -16, 3)[:, :2] - raw1[:, :2]).abs().max() > 0.1  # x, y changed
+    occupied = f0[0, 5] > 0
+    assert f0[0, 3][occupied].max() <= 1 + 1e-6 and f0[0, 4][occupied].min() >= 0
+    road = (pts[:, 2] < -1.5) & (pts[:, :2].norm(dim=1) < 15)  # the ground near the car
+    row, col, _ = project(pts[road, :3], h, w, up, down)
+    assert f0[0, 3][row, col].median() > 0.9  # its normal points up

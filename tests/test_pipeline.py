@@ -199,6 +199,35 @@ def test_lovasz_weight_must_not_be_negative():
         TrainConfig(stage="closed", data="d", out="o", lovasz=-1.0)
 
 
+def test_point_fraction_must_be_a_share():
+    from real_mini.errors import ConfigError
+
+    for bad in (0.0, 1.5):
+        with pytest.raises(ConfigError, match="point_fraction"):
+            TrainConfig(stage="closed", data="d", out="o", point_fraction=bad)
+
+
+def test_schedule_warms_up_then_decays_to_zero():
+    from real_mini.training.trainer import warmup_cosine
+
+    f = warmup_cosine(100)
+    factors = [f(t) for t in range(100)]
+    assert factors[0] == pytest.approx(0.1) and factors[9] == pytest.approx(1.0)
+    assert all(a <= b for a, b in zip(factors[:10], factors[1:10], strict=False))
+    assert all(a >= b for a, b in zip(factors[10:], factors[11:], strict=False))
+    assert factors[-1] < 0.01
+
+
+def test_point_sample_is_a_seeded_sorted_share():
+    from real_mini.training.trainer import point_sample
+
+    assert point_sample(1000, 1.0, np.random.default_rng(0)) is None
+    a = point_sample(1000, 0.25, np.random.default_rng(0))
+    b = point_sample(1000, 0.25, np.random.default_rng(0))
+    assert len(a) == 250 and len(set(a.tolist())) == 250 and bool((a[1:] > a[:-1]).all())
+    assert a.equal(b)
+
+
 def test_table1_marks_metrics_that_are_undefined_without_novel_points():
     from real_mini.evaluation.evaluate import table1_markdown
 

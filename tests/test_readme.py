@@ -22,3 +22,32 @@ def test_readme_stays_short_and_links_only_to_files_that_exist():
 
     for target in re.findall(r"\]\(([^)#:]+)\)", README):
         assert (REPO / target).exists(), target
+
+
+def test_committed_tables_are_rendered_from_the_committed_results_json():
+    """docs/results_<mode>.md holds exactly what the JSON beside it renders to, so any number
+    in the docs can be checked by a program (docs/results/<mode>/, written by reproduce)."""
+    import json
+
+    from real_mini.data.taxonomy import get_split
+    from real_mini.experiments.incremental import il_markdown
+    from real_mini.experiments.open_world import open_world_markdown
+    from real_mini.experiments.oseg import oseg_markdown
+
+    checked = 0
+    for mode in ("quick", "full"):
+        folder = REPO / "docs" / "results" / mode
+        if mode == "full" and not folder.is_dir():
+            continue  # the full protocol's JSON lands with its next run
+        tables = (REPO / "docs" / f"results_{mode}.md").read_text()
+        for path in sorted(folder.glob("*.json")):
+            result = json.loads(path.read_text())
+            split = get_split(result["world"])
+            kind = path.name.split("_")[0]
+            md = {"oseg": lambda r: oseg_markdown(r),
+                  "il": lambda r, s=split: il_markdown(r, s),
+                  "open": lambda r, s=split: open_world_markdown(r, s)}[kind](result)
+            assert md.strip() in tables, f"{path.name} does not render to a part of " \
+                                         f"results_{mode}.md"
+            checked += 1
+    assert checked >= 5  # Tab. 1 and IL of both worlds, and the loop

@@ -114,7 +114,7 @@ def bench_generation_pool(world: str, n: int, workers: int = 2) -> dict:
 
 
 # ------------------------------------------------------------------ model
-def _model(backbone: str = "range_unet", num_redundant: int = 3):
+def _model(backbone: str, num_redundant: int = 3):
     from real_mini.data.taxonomy import get_split
     from real_mini.data.worlds import get_world
     from real_mini.model.network import ModelConfig, RealNet

@@ -22,6 +22,8 @@ BUDGETS = {
     "notebooks_min": 10.0,  # <= 10 min (measured by others: see benchmarks/README.md)
 }
 SCALING_POINTS = (30_000, 60_000, 120_000, 240_000)
+#: what ``real-mini bench`` measures (``--only`` picks some); ``learning`` trains for minutes.
+CASES = ("synthesis", "generation", "model", "render", "scaling", "learning")
 
 
 def summarize(samples: list[float]) -> dict:

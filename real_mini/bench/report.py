@@ -40,7 +40,8 @@ from real_mini.bench.cases import (
     bench_synthesis,
     plot_scaling,
 )
-from real_mini.bench.measure import BUDGETS, machine
+from real_mini.bench.learning import DESCRIPTIONS, bench_learning, plot_learning
+from real_mini.bench.measure import BUDGETS, CASES, machine
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 
 
@@ -120,8 +121,15 @@ def markdown(r: dict) -> str:
             rows.append(f"| scaling: one training epoch of {x['scans']} scans (batch 2) | "
                         f"{x['epoch_s']['median']:.2f} s (n={x['epoch_s']['n']}); peak RSS "
                         f"{x['peak_rss_gb']:.2f} GB | (none) | smallest row | - |")
-    rows.append("| `reproduce --quick`, by stage | see benchmarks/README.md | <= 10 min | - | - |")
-    rows.append("| notebook suite under nbval | see benchmarks/README.md | <= 10 min | - | - |")
+    if len(rows) > 2:  # something of the main table was measured
+        rows.append("| `reproduce --quick`, by stage | see benchmarks/README.md | <= 10 min | - "
+                    "| - |")
+        rows.append("| notebook suite under nbval | see benchmarks/README.md | <= 10 min | - | - |")
+    else:
+        rows = []
+    if "learning" in r:
+        rows += ["", learning_markdown(r["learning"])] if rows else [learning_markdown(
+            r["learning"])]
     head = (f"Measured {r['started']} on {m['cpus']} CPUs ({m['platform']}), torch "
             f"{m['torch']} with {m['torch_threads']} threads, OMP_WAIT_POLICY "
             f"{m['OMP_WAIT_POLICY']}; load average (1 min) "
@@ -130,13 +138,29 @@ def markdown(r: dict) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+def learning_markdown(learning: dict) -> str:
+    """The learning curve as a table: test mIoU_old of M_c after each training budget."""
+    budgets = learning["budgets_s"]
+    head = ("| M_c recipe | " + " | ".join(f"{b / 60:g} min" for b in budgets) + " |\n"
+            + "|---" * (len(budgets) + 1) + "|\n")
+    rows = []
+    for name, rec in learning["recipes"].items():
+        cells = [f"{p['miou_old']:.1f} ({p['epochs']} ep, {p['train_s']:.0f} s)"
+                 for p in rec["points"]]
+        what = DESCRIPTIONS.get(name) or ", ".join(f"{k}={v}" for k, v in rec["overrides"].items())
+        rows.append(f"| {name} ({what}) | " + " | ".join(cells) + " |")
+    return (f"Learning curve: test mIoU_old (%) of M_c on the quick {learning['world']} world "
+            f"({learning['sizes']['train']} train scans), each budget a whole schedule "
+            "(epochs, training seconds):\n\n" + head + "\n".join(rows) + "\n")
+
+
 def run_benchmarks(out: str | os.PathLike = "benchmarks/results", quick: bool = False,
                    plot: str | os.PathLike | None = "renders/bench_scaling.png",
                    only: tuple[str, ...] | None = None) -> dict:
     """Run the benchmarks; write ``bench.json`` / ``bench.md`` under ``out``; return the results."""
     t0 = time.perf_counter()
     repeats = 3 if quick else 7
-    want = set(only or ("synthesis", "generation", "model", "render", "scaling"))
+    want = set(only or CASES)
     r: dict = {"started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
                "quick": quick, "machine": machine(), "budgets": BUDGETS}
     if "synthesis" in want:
@@ -152,6 +176,11 @@ def run_benchmarks(out: str | os.PathLike = "benchmarks/results", quick: bool = 
         r["scaling"] = bench_scaling(2 if quick else 5, (2, 4) if quick else (2, 4, 8))
         if plot:
             r["plot"] = str(plot_scaling(r["scaling"], plot))
+    if "learning" in want:
+        r["learning"] = bench_learning(quick)
+        if plot:
+            r["learning_plot"] = str(plot_learning(r["learning"],
+                                                   Path(plot).with_name("bench_learning.png")))
     r["seconds"] = time.perf_counter() - t0
     r["load_average_end"] = round(os.getloadavg()[0], 2)
     r["markdown"] = markdown(r)

@@ -1,15 +1,24 @@
 """Backbones f (paper Sec. 4.1): point cloud -> one feature vector per input point.
 
-Every backbone takes ``(points (N, 4), batch (N,), batch_size)`` and returns
-``(N, out_dim)`` features; the REAL head does not care which one produced them.
-Register a new backbone in :data:`BACKBONES`.
+Every backbone takes ``(points (N, 4), batch (N,), batch_size, subset)`` and
+returns features of the points ``subset`` indexes (all N when it is None); the
+REAL head does not care which one produced them. Register a new backbone in
+:data:`BACKBONES`.
 
-``RangeUNet`` is a compact range-image U-Net in the SalsaNext / RangeNet++
+Both backbones are compact range-image U-Nets in the SalsaNext / RangeNet++
 family: points are averaged into a H x W spherical image, a 4-level U-Net
 encodes it, and each point's pixel feature is fused with the point's own
 features (including its depth relative to its pixel), so points that share a
 pixel across a depth edge can still be told apart. Dropout in the bottleneck
 makes MC-Dropout usable as a baseline.
+
+* ``range_resunet`` (the default): residual blocks, and yaw-invariant inputs
+  (:func:`~real_mini.model.projection.surface_features`: height, remission,
+  range, normal and incidence instead of x and y), which learn several times
+  faster per CPU second (``benchmarks/README.md``, learning curve);
+* ``range_unet``: plain conv blocks on x, y, z, remission and range, the
+  backbone of the checkpoints shipped before it, kept so they load and as the
+  reference of the learning-curve benchmark.
 """
 
 from __future__ import annotations
@@ -18,7 +27,12 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from real_mini.model.projection import point_features, project, scatter_mean_image
+from real_mini.model.projection import (
+    point_features,
+    project,
+    scatter_mean_image,
+    surface_features,
+)
 
 
 def _conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
@@ -29,7 +43,29 @@ def _conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
     )
 
 
+def _plain(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(_conv(cin, cout, stride), _conv(cout, cout))
+
+
+class ResBlock(nn.Module):
+    """Two 3x3 convolutions with an identity (or 1x1) shortcut, as in ResNet / SalsaNext."""
+
+    def __init__(self, cin: int, cout: int, stride: int = 1) -> None:
+        super().__init__()
+        self.body = nn.Sequential(
+            _conv(cin, cout, stride),
+            nn.Conv2d(cout, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout),
+        )
+        self.shortcut = nn.Identity() if cin == cout and stride == 1 else nn.Sequential(
+            nn.Conv2d(cin, cout, 1, stride=stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.leaky_relu(self.body(x) + self.shortcut(x), 0.1)
+
+
 class RangeUNet(nn.Module):
+    residual = False
+
     def __init__(
         self,
         height: int,
@@ -43,31 +79,44 @@ class RangeUNet(nn.Module):
         super().__init__()
         self.height, self.width, self.fov_up, self.fov_down = height, width, fov_up, fov_down
         self.out_dim = out_dim
-        in_ch = 6  # 5 mean point features + occupancy
-        self.stem = nn.Sequential(_conv(in_ch, widths[0]), _conv(widths[0], widths[0]))
-        self.down = nn.ModuleList(
-            nn.Sequential(_conv(widths[i], widths[i + 1], stride=2),
-                          _conv(widths[i + 1], widths[i + 1]))
-            for i in range(len(widths) - 1)
-        )
+        block = ResBlock if self.residual else _plain
+        in_ch = 6  # 5 mean point features (or 5 surface features) + occupancy
+        self.stem = nn.Sequential(_conv(in_ch, widths[0]),
+                                  block(widths[0], widths[0]) if self.residual
+                                  else _conv(widths[0], widths[0]))
+        self.down = nn.ModuleList(block(widths[i], widths[i + 1], stride=2)
+                                  for i in range(len(widths) - 1))
         self.bottleneck_dropout = nn.Dropout2d(dropout)
         self.up = nn.ModuleList(
-            nn.Sequential(_conv(widths[i + 1] + widths[i], widths[i]), _conv(widths[i], widths[i]))
+            nn.Sequential(_conv(widths[i + 1] + widths[i], widths[i]),
+                          block(widths[i], widths[i]) if self.residual
+                          else _conv(widths[i], widths[i]))
             for i in reversed(range(len(widths) - 1))
         )
         point_in = 6  # 5 point features + depth relative to the pixel mean
         self.point_mlp = nn.Sequential(nn.Linear(point_in, 32), nn.BatchNorm1d(32), nn.ReLU(True))
         # no per-point dropout: drawing a mask for every point of every scan cost a
-        # quarter of the training step (profiled); the bottleneck dropout is enough
-        # for MC-Dropout.
+        # quarter of the training step; the bottleneck dropout is enough for MC-Dropout.
         self.fuse = nn.Sequential(
             nn.Linear(widths[0] + 32, out_dim), nn.BatchNorm1d(out_dim), nn.ReLU(True),
         )
 
-    def forward(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int) -> torch.Tensor:
+    def image(self, feats: torch.Tensor, batch: torch.Tensor, row: torch.Tensor,
+              col: torch.Tensor, batch_size: int) -> torch.Tensor:
+        """The network's input image: per-pixel means of the point features + occupancy."""
+        return scatter_mean_image(feats, batch, row, col, batch_size, self.height, self.width)
+
+    def point_inputs(self, feats: torch.Tensor, img: torch.Tensor,
+                     flat: torch.Tensor) -> torch.Tensor:
+        """(n, 6) inputs of the per-point MLP: the point's features and its relative depth."""
+        rel_depth = feats[:, 4:5] - img[:, 4].reshape(-1).index_select(0, flat)[:, None]
+        return torch.cat([feats, rel_depth], dim=1)
+
+    def forward(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int,
+                subset: torch.Tensor | None = None) -> torch.Tensor:
         row, col, rng = project(points[:, :3], self.height, self.width, self.fov_up, self.fov_down)
         feats = point_features(points, rng)
-        img = scatter_mean_image(feats, batch, row, col, batch_size, self.height, self.width)
+        img = self.image(feats, batch, row, col, batch_size)
         skips = [self.stem(img)]
         for block in self.down:
             skips.append(block(skips[-1]))
@@ -76,13 +125,32 @@ class RangeUNet(nn.Module):
             skip = skips.pop()
             x = F.interpolate(x, size=skip.shape[-2:], mode="nearest")
             x = block(torch.cat([x, skip], dim=1))
+        flat = (batch * self.height + row) * self.width + col
+        if subset is not None:  # training on a sample of the points: the image saw them all
+            flat, feats = flat.index_select(0, subset), feats.index_select(0, subset)
         # index_select, not advanced indexing: its backward (index_add) is deterministic on
         # CPU, while that of x[batch, row, col] (index_put with accumulate) is not.
-        flat = (batch * self.height + row) * self.width + col
         pix = x.permute(0, 2, 3, 1).reshape(-1, x.shape[1]).index_select(0, flat)
-        rel_depth = feats[:, 4:5] - img[:, 4].reshape(-1).index_select(0, flat)[:, None]
-        pts = self.point_mlp(torch.cat([feats, rel_depth], dim=1))
+        pts = self.point_mlp(self.point_inputs(feats, img, flat))
         return self.fuse(torch.cat([pix, pts], dim=1))
 
 
-BACKBONES = {"range_unet": RangeUNet}
+class RangeResUNet(RangeUNet):
+    """:class:`RangeUNet` with residual blocks on the yaw-invariant surface features."""
+
+    residual = True
+
+    def image(self, feats: torch.Tensor, batch: torch.Tensor, row: torch.Tensor,
+              col: torch.Tensor, batch_size: int) -> torch.Tensor:
+        return surface_features(super().image(feats, batch, row, col, batch_size))
+
+    def point_inputs(self, feats: torch.Tensor, img: torch.Tensor,
+                     flat: torch.Tensor) -> torch.Tensor:
+        """z, remission, range, the depth relative to the pixel, and the pixel's normal and
+        incidence: the point's own yaw-invariant geometry."""
+        rel_depth = feats[:, 4:5] - img[:, 2].reshape(-1).index_select(0, flat)[:, None]
+        surface = img[:, 3:5].permute(0, 2, 3, 1).reshape(-1, 2).index_select(0, flat)
+        return torch.cat([feats[:, 2:5], rel_depth, surface], dim=1)
+
+
+BACKBONES = {"range_resunet": RangeResUNet, "range_unet": RangeUNet}

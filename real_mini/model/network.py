@@ -31,7 +31,7 @@ class ModelConfig:
     num_classes: int  # C: normal classifiers (old classes; all classes for the upper bound)
     num_redundant: int = 3  # r: redundancy classifiers (0 for the closed-set model)
     num_promoted: int = 0  # n: RCs promoted to novel classes (Eq. 3)
-    backbone: str = "range_unet"
+    backbone: str = "range_resunet"
     height: int = 64
     width: int = 512
     fov_up: float = 3.0
@@ -66,8 +66,10 @@ class RealNet(nn.Module):
         self.head = RealHead(config.feat_dim, config.num_classes, config.num_redundant,
                              config.num_promoted)
 
-    def forward(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int) -> HeadOutput:
-        return self.head(self.backbone(points, batch, batch_size))
+    def forward(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int,
+                subset: torch.Tensor | None = None) -> HeadOutput:
+        """The head's logits of the points ``subset`` indexes (every point when None)."""
+        return self.head(self.backbone(points, batch, batch_size, subset))
 
     @torch.no_grad()
     def forward_scan(self, points: np.ndarray, device: str = "cpu"

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import torch
+from torch.nn import functional as F
 
 #: per-channel scale of the point features (x, y, z, remission, range):
 #: brings street-scale values to about unit range.
@@ -49,3 +50,28 @@ def scatter_mean_image(
     mean = summed / count.clamp_min(1.0)[:, None]
     img = torch.cat([mean, (count > 0).to(values.dtype)[:, None]], dim=1)
     return img.view(batch_size, height, width, channels + 1).permute(0, 3, 1, 2).contiguous()
+
+
+def surface_features(img: torch.Tensor) -> torch.Tensor:
+    """(B, 6, H, W) yaw-invariant image channels from a :func:`scatter_mean_image` image.
+
+    z, remission, range (scaled as :data:`FEATURE_SCALE`), the up component of the
+    surface normal, the incidence |n · ray| and occupancy. A yaw rotation of the scan
+    only shifts the columns of these channels, while it changes x and y themselves:
+    a convolution learns the street from them without first learning to ignore the
+    heading (docs/decisions.md, "Backbone"). The normal is the cross product of the
+    horizontal and vertical neighbour differences of the pixel's mean xyz; it is zero
+    where a neighbour is empty.
+    """
+    xyz = img[:, 0:3] * img.new_tensor(FEATURE_SCALE[:3])[None, :, None, None]
+    occ = img[:, -1:]
+    du = F.pad(xyz[:, :, :, 2:] - xyz[:, :, :, :-2], (1, 1, 0, 0))
+    dv = F.pad(xyz[:, :, 2:, :] - xyz[:, :, :-2, :], (0, 0, 1, 1))
+    normal = torch.cross(du, dv, dim=1)
+    normal = normal / normal.norm(dim=1, keepdim=True).clamp_min(1e-6)
+    both = (F.pad(occ[:, :, :, 2:] * occ[:, :, :, :-2], (1, 1, 0, 0))
+            * F.pad(occ[:, :, 2:] * occ[:, :, :-2], (0, 0, 1, 1)) * occ)
+    ray = xyz / xyz.norm(dim=1, keepdim=True).clamp_min(1e-3)
+    up = normal[:, 2:3].abs() * both
+    incidence = (normal * ray).sum(1, keepdim=True).abs() * both
+    return torch.cat([img[:, 2:5], up, incidence, occ], dim=1)

@@ -25,8 +25,14 @@ class TrainConfig:
     world: str = "kitti"  # kitti | nuscenes: which split (old / novel classes) applies
     init: str | None = None  # checkpoint to start from (M_c for --stage open)
     epochs: int = 10
-    lr: float | None = None  # None: 2e-3 from scratch (closed, upper), 1e-3 fine-tuning (paper)
+    # peak of the warm-up + cosine schedule; None: 4e-3 from scratch (closed, upper),
+    # 1e-3 fine-tuning (the paper's Adam rate)
+    lr: float | None = None
     batch_size: int = 1  # one scan per step learns most per CPU second
+    # share of each scan's points whose loss a step computes (every point still enters the
+    # range image): neighbouring points carry nearly the same gradient, and the per-point
+    # layers are a third of a step (docs/decisions.md, "Recipe")
+    point_fraction: float = 0.25
     max_scans: int | None = None
     num_redundant: int = 3  # r
     lambda_cal: float = 0.1
@@ -82,6 +88,8 @@ class TrainConfig:
             self.p_syn = 0.2 if self.stage == "incremental" else 0.5
         if self.epochs < 1 or self.batch_size < 1:
             raise ConfigError("epochs and batch_size must be >= 1")
+        if not 0 < self.point_fraction <= 1:
+            raise ConfigError(f"point_fraction must be in (0, 1], got {self.point_fraction}")
         if self.lovasz < 0:
             raise ConfigError(f"lovasz must be >= 0, got {self.lovasz}")
         il_real = self.stage == "incremental" and self.method == "real"

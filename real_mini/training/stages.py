@@ -67,8 +67,8 @@ class Stage:
 
 
 STAGES = {
-    "closed": Stage("closed", "closed", "ce", False, "precise", lr=2e-3),
-    "upper": Stage("upper", "upper", "ce", False, "precise", lr=2e-3),
+    "closed": Stage("closed", "closed", "ce", False, "precise", lr=4e-3),
+    "upper": Stage("upper", "upper", "ce", False, "precise", lr=4e-3),
     "open": Stage("open", "closed", "oseg", True, "keep"),
     "incremental/real": Stage("incremental/real", "pseudo", "oseg", True, "keep"),
     "incremental/finetune": Stage("incremental/finetune", "incremental", "ce", False, "keep"),

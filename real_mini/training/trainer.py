@@ -151,9 +151,30 @@ def collate(samples: list[tuple[np.ndarray, ...]]) -> tuple[torch.Tensor, ...]:
     return points, labels, syn, batch
 
 
+def warmup_cosine(total_steps: int, warmup: float = 0.1):
+    """Learning-rate factor of step t: linear warm-up over the first 10 % of the steps, then
+    cosine decay to 0 (one-cycle style; a constant rate undid a converged M_c)."""
+    warm = max(1, int(warmup * total_steps))
+
+    def factor(t: int) -> float:
+        if t < warm:
+            return (t + 1) / warm
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, (t - warm) / max(1, total_steps - warm))))
+    return factor
+
+
+def point_sample(n: int, fraction: float, rng: np.random.Generator) -> torch.Tensor | None:
+    """Indices of the points whose loss a training step computes (None: all of them)."""
+    if fraction >= 1.0:
+        return None
+    k = max(1, int(round(n * fraction)))
+    return torch.from_numpy(np.sort(rng.choice(n, k, replace=False)))
+
+
 def stage_loss(stage: Stage, cfg: TrainConfig, model: RealNet, teacher: RealNet | None,
                out_h, points, batch, labels, syn, batch_size: int,
-               weight: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
+               weight: torch.Tensor | None = None,
+               subset: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
     """The loss of each stage and IL method (Eq. 8 / Eq. 11, CE, or CE + distillation)."""
     if stage.loss == "oseg":
         return oseg_loss(model.logits_open(out_h), labels, syn, cfg.lambda_cal, cfg.lambda_syn,
@@ -162,7 +183,7 @@ def stage_loss(stage: Stage, cfg: TrainConfig, model: RealNet, teacher: RealNet 
     loss, parts = closed_loss(closed, labels, weight, cfg.lovasz)
     if stage.loss == "lwf":
         with torch.no_grad():
-            old = teacher.logits_closed(teacher(points, batch, batch_size))
+            old = teacher.logits_closed(teacher(points, batch, batch_size, subset))
         kd = lwf_loss(closed[:, : old.shape[1]], old, cfg.lwf_temperature)
         loss = loss + cfg.lwf_weight * kd
         parts = {**parts, "loss": loss.item(), "ce": parts.get("ce", parts["loss"]),
@@ -218,8 +239,11 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     if world_size > 1:  # DDP averages the gradients; every rank holds the same weights
         net = torch.nn.parallel.DistributedDataParallel(model)
     opt = torch.optim.Adam(params, lr=cfg.lr if cfg.lr is not None else stage.lr)
-    # cosine decay in every stage (a constant rate undid a converged M_c)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs)
+    steps_per_epoch = math.ceil(n_scans / cfg.batch_size)
+    if world_size > 1:
+        steps_per_epoch //= world_size
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, warmup_cosine(max(steps_per_epoch, 1) * cfg.epochs))
 
     # what the run learns from: labels, class weights, and the fingerprints of what it read
     fingerprints: dict[str, str | None] = {"train": data.fingerprint()}
@@ -276,17 +300,21 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
             points, y, syn, batch = collate([
                 make_sample(data[int(i)], split, cfg, rng, labels.get(int(i)), known)
                 for i in idx])
+            subset = point_sample(len(points), cfg.point_fraction, rng)
+            if subset is not None:
+                y, syn = y[subset], syn[subset]
+                subset = subset.to(cfg.device)
             points, y, batch = (t.to(cfg.device) for t in (points, y, batch))
-            out_h = net(points, batch, len(idx))
+            out_h = net(points, batch, len(idx), subset)
             loss, parts = stage_loss(stage, cfg, model, teacher, out_h, points, batch, y,
-                                     syn.to(cfg.device), len(idx), weight)
+                                     syn.to(cfg.device), len(idx), weight, subset)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            sched.step()
             for k, v in parts.items():
                 sums[k] = sums.get(k, 0.0) + v
             bar.set_postfix(loss=f"{parts['loss']:.3f}")
-        sched.step()
         if rank > 0:
             continue  # rank 0 logs and checkpoints; the weights are the same on every rank
         means = {k: v / max(len(batches), 1) for k, v in sums.items()}
