@@ -63,7 +63,7 @@ SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
 DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
-                      il_epochs=6),
+                      il_epochs=3),
     # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("M_c loss",
     # "IL schedule", "Lovász in the fine-tuning stages"); the train scans do not depend on
     # the val / test counts, so the trained models do not either

@@ -148,9 +148,8 @@ class RangeResUNet(RangeUNet):
                      flat: torch.Tensor) -> torch.Tensor:
         """z, remission, range, the depth relative to the pixel, and the pixel's normal and
         incidence: the point's own yaw-invariant geometry."""
-        rel_depth = feats[:, 4:5] - img[:, 2].reshape(-1).index_select(0, flat)[:, None]
-        surface = img[:, 3:5].permute(0, 2, 3, 1).reshape(-1, 2).index_select(0, flat)
-        return torch.cat([feats[:, 2:5], rel_depth, surface], dim=1)
+        pixel = img[:, 2:5].permute(0, 2, 3, 1).reshape(-1, 3).index_select(0, flat)
+        return torch.cat([feats[:, 2:5], feats[:, 4:5] - pixel[:, :1], pixel[:, 1:]], dim=1)
 
 
 BACKBONES = {"range_resunet": RangeResUNet, "range_unet": RangeUNet}

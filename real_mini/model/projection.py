@@ -68,10 +68,12 @@ def surface_features(img: torch.Tensor) -> torch.Tensor:
     du = F.pad(xyz[:, :, :, 2:] - xyz[:, :, :, :-2], (1, 1, 0, 0))
     dv = F.pad(xyz[:, :, 2:, :] - xyz[:, :, :-2, :], (0, 0, 1, 1))
     normal = torch.cross(du, dv, dim=1)
-    normal = normal / normal.norm(dim=1, keepdim=True).clamp_min(1e-6)
+    # sqrt of the channel sum, not Tensor.norm(dim=1): on an NCHW image the norm kernel
+    # took 6 ms, the sum 0.05 ms
+    normal = normal / (normal * normal).sum(1, keepdim=True).sqrt().clamp_min(1e-6)
     both = (F.pad(occ[:, :, :, 2:] * occ[:, :, :, :-2], (1, 1, 0, 0))
             * F.pad(occ[:, :, 2:] * occ[:, :, :-2], (0, 0, 1, 1)) * occ)
-    ray = xyz / xyz.norm(dim=1, keepdim=True).clamp_min(1e-3)
+    ray = xyz / (xyz * xyz).sum(1, keepdim=True).sqrt().clamp_min(1e-3)
     up = normal[:, 2:3].abs() * both
     incidence = (normal * ray).sum(1, keepdim=True).abs() * both
     return torch.cat([img[:, 2:5], up, incidence, occ], dim=1)
