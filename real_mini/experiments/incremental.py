@@ -172,14 +172,17 @@ def il_markdown(result: dict, split: Split) -> str:
              f"{split.num_old} + {n} ({', '.join(split.novel)})", "",
              "| Method | val mIoU | val mIoU_novel | val mIoU_old | test mIoU | test mIoU_novel "
              "| test mIoU_old |", "|---|---|---|---|---|---|---|"]
-    for method, row in table.items():
+    # METHOD_NAMES order, not the dict's: a result read back from its JSON has sorted keys
+    for method in (m for m in METHOD_NAMES if m in table):
+        row = table[method]
         cells = [f"{row[s][k]:.1f}" for s in ("val", "test") for k in ("miou", "miou_novel",
                                                                       "miou_old")]
         lines.append(f"| {METHOD_NAMES[method]} | " + " | ".join(cells) + " |")
     if result["pseudo_labels"]:
         lines += ["", "Pseudo labels on the training scans (share of labelled points that get a "
                   "label, and how often it is right):", ""]
-        for m, q in result["pseudo_labels"].items():
+        for m in (m for m in METHOD_NAMES if m in result["pseudo_labels"]):
+            q = result["pseudo_labels"][m]
             lines.append(f"- {METHOD_NAMES[m]}: coverage {100 * q['coverage']:.1f} %, "
                          f"accuracy {100 * q['accuracy']:.1f} %")
     if "sequential" in result:

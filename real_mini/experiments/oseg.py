@@ -279,6 +279,8 @@ def oseg_markdown(result: dict) -> str:
                             key=lambda k: float(k.split("=")[1])):
                 lines.append(f"| {p} | {k.split('=')[1]} | {_metric_cells(variants[k])}")
         lines.append("")
-    t = result["timings_s"]
-    lines.append("Time (s): " + ", ".join(f"{k} {v}" for k, v in t.items()))
+    t = result["timings_s"]  # in the order the stages ran (the JSON sorts its keys)
+    order = ["data", "train closed", "train upper", "train open", "evaluate", "figures"]
+    keys = [k for k in order if k in t] + [k for k in t if k not in order]
+    lines.append("Time (s): " + ", ".join(f"{k} {t[k]}" for k in keys))
     return "\n".join(lines) + "\n"
