@@ -207,6 +207,20 @@ def test_point_fraction_must_be_a_share():
             TrainConfig(stage="closed", data="d", out="o", point_fraction=bad)
 
 
+def test_head_rate_scale_must_be_positive_and_sets_the_head_group(tiny_world, tmp_path):
+    from real_mini.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="head_lr_scale"):
+        TrainConfig(stage="closed", data="d", out="o", head_lr_scale=0.0)
+    out = tmp_path / "c"
+    train(TrainConfig(stage="closed", data=str(tiny_world), out=str(out), epochs=1,
+                      max_scans=1, model=SMALL, head_lr_scale=5.0, lr=1e-3))
+    import torch
+
+    groups = torch.load(out / "last.pt", weights_only=True)["optimizer"]["param_groups"]
+    assert [g["initial_lr"] for g in groups] == [pytest.approx(1e-3), pytest.approx(5e-3)]
+
+
 def test_schedule_warms_up_then_decays_to_zero():
     from real_mini.training.trainer import warmup_cosine
 

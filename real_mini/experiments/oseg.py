@@ -50,6 +50,7 @@ class Protocol:
     sweeps: dict[str, list[float]] = field(default_factory=dict)  # Fig. 5: KITTI world only
     ablations: bool = True
     il_epochs: int = 4
+    il_head_lr_scale: float = 1.0  # TrainConfig.head_lr_scale of REAL's IL steps
     # weight of the Lovász-softmax term in every stage: fine-tuning M_c without the loss
     # it learned with undid its small classes (docs/decisions.md, "Lovász in fine-tuning")
     lovasz: float = 0.0
@@ -63,7 +64,7 @@ SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
 DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
-                      il_epochs=3),
+                      il_epochs=3, il_head_lr_scale=30.0),
     # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("M_c loss",
     # "IL schedule", "Lovász in the fine-tuning stages"); the train scans do not depend on
     # the val / test counts, so the trained models do not either

@@ -238,7 +238,12 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     net = model
     if world_size > 1:  # DDP averages the gradients; every rank holds the same weights
         net = torch.nn.parallel.DistributedDataParallel(model)
-    opt = torch.optim.Adam(params, lr=cfg.lr if cfg.lr is not None else stage.lr)
+    lr = cfg.lr if cfg.lr is not None else stage.lr
+    head = {id(p) for p in model.head.parameters()}
+    opt = torch.optim.Adam([
+        {"params": [p for p in params if id(p) not in head], "lr": lr},
+        {"params": [p for p in params if id(p) in head], "lr": lr * cfg.head_lr_scale},
+    ])
     steps_per_epoch = math.ceil(n_scans / cfg.batch_size)
     if world_size > 1:
         steps_per_epoch //= world_size
