@@ -21,8 +21,13 @@ What differs between the stages is in :mod:`real_mini.training.stages`; the IL
 teacher's pseudo labels in :mod:`real_mini.training.teacher`; what makes a run
 reusable in :mod:`real_mini.training.runs`.
 
-Everything is seeded: the scan order, the augmentation and the synthesis of
-epoch e draw from ``default_rng([seed, e])``, so a run resumed after epoch e
+Every stage learns with one recipe: Adam on a per-step warm-up + cosine schedule
+(:func:`warmup_cosine`), the loss of each step on a seeded sample of a quarter
+of the scan's points (:func:`point_sample`, ``point_fraction``; the range image
+still holds them all), and the head's rate scaled by ``head_lr_scale``.
+
+Everything is seeded: the scan order, the augmentation, the point sample and the
+synthesis of epoch e draw from ``default_rng([seed, e])``, so a run resumed after epoch e
 continues exactly as the uninterrupted run would. A checkpoint is written
 atomically after every epoch (``epoch_NN.pt`` and ``last.pt``, which ``--resume``
 continues from) and at the end (``model.pt``).
