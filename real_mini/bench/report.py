@@ -121,21 +121,20 @@ def markdown(r: dict) -> str:
             rows.append(f"| scaling: one training epoch of {x['scans']} scans (batch 2) | "
                         f"{x['epoch_s']['median']:.2f} s (n={x['epoch_s']['n']}); peak RSS "
                         f"{x['peak_rss_gb']:.2f} GB | (none) | smallest row | - |")
+    tables = []
     if len(rows) > 2:  # something of the main table was measured
         rows.append("| `reproduce --quick`, by stage | see benchmarks/README.md | <= 10 min | - "
                     "| - |")
         rows.append("| notebook suite under nbval | see benchmarks/README.md | <= 10 min | - | - |")
-    else:
-        rows = []
+        tables.append("\n".join(rows))
     if "learning" in r:
-        rows += ["", learning_markdown(r["learning"])] if rows else [learning_markdown(
-            r["learning"])]
+        tables.append(learning_markdown(r["learning"]))
     head = (f"Measured {r['started']} on {m['cpus']} CPUs ({m['platform']}), torch "
             f"{m['torch']} with {m['torch_threads']} threads, OMP_WAIT_POLICY "
             f"{m['OMP_WAIT_POLICY']}; load average (1 min) "
             f"{m['load_average_1min']} at the start and {r['load_average_end']} at the end"
             f"{' (--quick)' if r['quick'] else ''}; total {r['seconds']:.0f} s.\n\n")
-    return head + "\n".join(rows) + "\n"
+    return head + "\n\n".join(tables) + "\n"
 
 
 def learning_markdown(learning: dict) -> str:

@@ -79,18 +79,16 @@ class RangeUNet(nn.Module):
         super().__init__()
         self.height, self.width, self.fov_up, self.fov_down = height, width, fov_up, fov_down
         self.out_dim = out_dim
-        block = ResBlock if self.residual else _plain
+        block = ResBlock if self.residual else _plain  # a level's downsampling block
+        refine = ResBlock if self.residual else _conv  # what follows the stem / an up-merge
         in_ch = 6  # 5 mean point features (or 5 surface features) + occupancy
-        self.stem = nn.Sequential(_conv(in_ch, widths[0]),
-                                  block(widths[0], widths[0]) if self.residual
-                                  else _conv(widths[0], widths[0]))
+        self.stem = nn.Sequential(_conv(in_ch, widths[0]), refine(widths[0], widths[0]))
         self.down = nn.ModuleList(block(widths[i], widths[i + 1], stride=2)
                                   for i in range(len(widths) - 1))
         self.bottleneck_dropout = nn.Dropout2d(dropout)
         self.up = nn.ModuleList(
             nn.Sequential(_conv(widths[i + 1] + widths[i], widths[i]),
-                          block(widths[i], widths[i]) if self.residual
-                          else _conv(widths[i], widths[i]))
+                          refine(widths[i], widths[i]))
             for i in reversed(range(len(widths) - 1))
         )
         point_in = 6  # 5 point features + depth relative to the pixel mean

@@ -31,7 +31,7 @@ class TrainConfig:
     batch_size: int = 1  # one scan per step learns most per CPU second
     # share of each scan's points whose loss a step computes (every point still enters the
     # range image): neighbouring points carry nearly the same gradient, and the per-point
-    # layers are a third of a step (docs/decisions.md, "Recipe")
+    # layers are a third of a step (docs/decisions.md, "point sample")
     point_fraction: float = 0.25
     # learning rate of the REAL head (normal and redundancy classifiers) relative to ``lr``.
     # The quick protocol's short IL steps raise it: a promoted RC must overtake the old

@@ -156,6 +156,15 @@ def collate(samples: list[tuple[np.ndarray, ...]]) -> tuple[torch.Tensor, ...]:
     return points, labels, syn, batch
 
 
+def epoch_batches(order: np.ndarray, batch_size: int, rank: int = 0,
+                  world_size: int = 1) -> list[np.ndarray]:
+    """The scan indices of each step of one epoch on this rank, in ``order``."""
+    batches = [order[i : i + batch_size] for i in range(0, len(order), batch_size)]
+    if world_size > 1:  # equal shares, or the ranks would wait on each other forever
+        batches = batches[: len(batches) - len(batches) % world_size][rank::world_size]
+    return batches
+
+
 def warmup_cosine(total_steps: int, warmup: float = 0.1):
     """Learning-rate factor of step t: linear warm-up over the first 10 % of the steps, then
     cosine decay to 0 (one-cycle style; a constant rate undid a converged M_c)."""
@@ -249,9 +258,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         {"params": [p for p in params if id(p) not in head], "lr": lr},
         {"params": [p for p in params if id(p) in head], "lr": lr * cfg.head_lr_scale},
     ])
-    steps_per_epoch = math.ceil(n_scans / cfg.batch_size)
-    if world_size > 1:
-        steps_per_epoch //= world_size
+    steps_per_epoch = len(epoch_batches(np.arange(n_scans), cfg.batch_size, rank, world_size))
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, warmup_cosine(max(steps_per_epoch, 1) * cfg.epochs))
 
@@ -301,9 +308,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         _set_batchnorm_mode(stage, cfg, model)
         sums: dict[str, float] = {}
         t0 = time.time()
-        batches = [order[i : i + cfg.batch_size] for i in range(0, n_scans, cfg.batch_size)]
-        if world_size > 1:  # equal shares, or the ranks would wait on each other forever
-            batches = batches[: len(batches) - len(batches) % world_size][rank::world_size]
+        batches = epoch_batches(order, cfg.batch_size, rank, world_size)
         bar = tqdm(batches, desc=f"{cfg.stage} {epoch + 1}/{cfg.epochs}", leave=False,
                    disable=rank > 0 or None)
         for idx in bar:
