@@ -258,7 +258,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--device", default="cpu")
     q.add_argument("--force", action="store_true", help="retrain runs whose config changed")
     q.add_argument("--ship", metavar="DIR",
-                   help="also copy M_c / M_o of each world here with their check metrics")
+                   help="also ship M_c, M_o, the upper bound and the REAL IL models of each "
+                   "world here (half precision) with their check metrics")
     q.set_defaults(func=_reproduce)
 
     b = sub.add_parser("bench", help="measure speed and memory against the budgets")

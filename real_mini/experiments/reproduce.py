@@ -19,7 +19,7 @@ from real_mini.data.worlds import WORLDS, world_for_format
 from real_mini.experiments.incremental import il_markdown, run_il
 from real_mini.experiments.open_world import open_world_markdown, run_open_world
 from real_mini.experiments.oseg import oseg_markdown, run_oseg
-from real_mini.experiments.ship import ship
+from real_mini.experiments.ship import ship, shipped_models
 
 
 def reproduce(
@@ -42,8 +42,7 @@ def reproduce(
         t = time.time()
         il = run_il(result, out, mode, device=device, force=force)
         if ship_to and data is None:
-            ship({"closed": result["checkpoints"]["closed"],
-                  "open": result["checkpoints"]["open-real"]}, world, ship_to)
+            ship(shipped_models(result, il), world, ship_to)
         parts.append(il_markdown(il, get_split(world)))
         timings.append((f"{world} IL", time.time() - t))
         if len(get_split(world).novel) > 1 and data is None:

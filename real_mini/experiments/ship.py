@@ -1,8 +1,12 @@
 """Ship small trained checkpoints with the repository (``data_samples/checkpoints/``).
 
-The notebooks load them instead of training for minutes. Each shipped model
-comes with the metrics it scored on the first test scans of its world, so a
-test can check that the current code still loads it and reproduces them.
+The notebooks load them instead of training for minutes: M_c, M_o and the upper
+bound of each world, and its REAL incremental models (all novel classes at once on
+the KITTI world, one class per step on the nuScenes world). The weights are stored
+in half precision (half the bytes; the model computes in float32 after loading),
+and each shipped model comes with the metrics that very file scores on the first
+test scans of its world, so a test can check that the current code still loads it
+and reproduces them.
 """
 
 from __future__ import annotations
@@ -10,12 +14,14 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import torch
+
 from real_mini.data.dataset import open_dataset
 from real_mini.data.formats import atomic_path, write_json_atomic
 from real_mini.data.generate import generate_world
 from real_mini.data.taxonomy import get_split
 from real_mini.evaluation.evaluate import il_metrics
-from real_mini.model.network import load_checkpoint
+from real_mini.model.network import load_checkpoint, read_checkpoint
 
 CHECK_SCANS = 2
 
@@ -36,6 +42,26 @@ def shipped_metrics(checkpoint: str | Path, world: str, data: str | Path) -> dic
             "miou_old": m["miou_old"], "miou_novel": m["miou_novel"]}
 
 
+def shipped_models(oseg: dict, il: dict) -> dict[str, str]:
+    """``{name: checkpoint}`` of one world's ``run_oseg`` and ``run_il`` results to ship."""
+    ck = oseg["checkpoints"]
+    models = {"closed": ck["closed"], "open": ck["open-real"], "upper": ck["upper"]}
+    if "sequential" in il:
+        models.update({f"il_step{s['step']}": s["checkpoint"] for s in il["sequential"]})
+    else:
+        models["il"] = il["checkpoints"]["real"]
+    return models
+
+
+def save_half(source: str | Path, target: str | Path) -> None:
+    """Write ``source``'s checkpoint to ``target`` with its float weights in float16."""
+    payload = read_checkpoint(source)
+    payload["state_dict"] = {k: v.half() if v.is_floating_point() else v
+                             for k, v in payload["state_dict"].items()}
+    with atomic_path(target) as tmp:
+        torch.save(payload, tmp)
+
+
 def ship(checkpoints: dict[str, str], world: str, dest: str | Path, seed: int = 0) -> Path:
     """Copy ``{name: path}`` into ``dest`` as ``<world>_<name>.pt`` with their metrics."""
     dest = Path(dest)
@@ -43,8 +69,7 @@ def ship(checkpoints: dict[str, str], world: str, dest: str | Path, seed: int = 
     record = {}
     for name, path in checkpoints.items():
         target = dest / f"{world}_{name}.pt"
-        with atomic_path(target) as tmp:
-            shutil.copyfile(path, tmp)
+        save_half(path, target)
         record[target.name] = shipped_metrics(target, world, data)
     shutil.rmtree(dest / ".check", ignore_errors=True)
     write_json_atomic(dest / f"{world}_metrics.json",
