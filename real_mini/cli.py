@@ -112,6 +112,13 @@ def _reproduce(a: argparse.Namespace) -> None:
     print(summary)
 
 
+def _ship(a: argparse.Namespace) -> None:
+    from real_mini.experiments.ship import ship_results
+
+    for world in ship_results(a.results, a.out):
+        print(f"shipped the {world} models to {a.out}")
+
+
 def _figures(a: argparse.Namespace) -> None:
     from real_mini.experiments.figures import experiment_figures, foundation_figures
     from real_mini.rendering import backend
@@ -246,6 +253,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--results", help="a `reproduce` output folder: also redraw its figures")
     f.set_defaults(func=_figures)
+
+    s = sub.add_parser("ship", help="copy the models of a `reproduce` folder into the "
+                       "course's checkpoints (half precision, with check metrics)")
+    s.add_argument("--results", required=True, help="a `real-mini reproduce` output folder")
+    s.add_argument("--out", default="data_samples/checkpoints")
+    s.set_defaults(func=_ship)
 
     q = sub.add_parser("reproduce", help="train, evaluate and draw every experiment table")
     q.add_argument("--out", default="results", help="output folder (runs, tables, renders)")

@@ -11,6 +11,7 @@ and reproduces them.
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from real_mini.data.dataset import open_dataset
 from real_mini.data.formats import atomic_path, write_json_atomic
 from real_mini.data.generate import generate_world
 from real_mini.data.taxonomy import get_split
+from real_mini.errors import ConfigError
 from real_mini.evaluation.evaluate import il_metrics
 from real_mini.model.network import load_checkpoint, read_checkpoint
 
@@ -33,6 +35,7 @@ def check_world(world: str, root: str | Path, seed: int = 0) -> Path:
 
 
 def shipped_metrics(checkpoint: str | Path, world: str, data: str | Path) -> dict:
+    """mIoU / mIoU_old / mIoU_novel of a checkpoint on the check scans ``data``."""
     split = get_split(world)
     model, payload = load_checkpoint(checkpoint, split=split)
     # scored over all classes: a model that does not know a novel class gets IoU 0 on it
@@ -62,6 +65,18 @@ def save_half(source: str | Path, target: str | Path) -> None:
         torch.save(payload, tmp)
 
 
+def training_record(checkpoint: str | Path) -> dict:
+    """How a checkpoint was trained, for the course's model cards: its stage's epochs and
+    the number of training scans (counted while its data set is still there)."""
+    payload = read_checkpoint(checkpoint)
+    cfg = payload["train_config"]
+    data = Path(cfg["data"])
+    return {"epochs": cfg["epochs"], "method": cfg["method"], "step": cfg["step"],
+            "train_scans": len(open_dataset(data, "train")) if data.is_dir() else None,
+            "backbone": payload["model_config"]["backbone"],
+            "num_parameters": payload["num_parameters"]}
+
+
 def ship(checkpoints: dict[str, str], world: str, dest: str | Path, seed: int = 0) -> Path:
     """Copy ``{name: path}`` into ``dest`` as ``<world>_<name>.pt`` with their metrics."""
     dest = Path(dest)
@@ -70,8 +85,24 @@ def ship(checkpoints: dict[str, str], world: str, dest: str | Path, seed: int = 
     for name, path in checkpoints.items():
         target = dest / f"{world}_{name}.pt"
         save_half(path, target)
-        record[target.name] = shipped_metrics(target, world, data)
+        record[target.name] = {**shipped_metrics(target, world, data),
+                               "trained": training_record(path)}
     shutil.rmtree(dest / ".check", ignore_errors=True)
     write_json_atomic(dest / f"{world}_metrics.json",
                       {"world": world, "seed": seed, "test_scans": CHECK_SCANS, "models": record})
     return dest
+
+
+def ship_results(results: str | Path, dest: str | Path) -> list[str]:
+    """Ship the models of every world of a ``real-mini reproduce`` folder; returns the worlds."""
+    results = Path(results)
+    worlds = sorted(p.stem.removeprefix("oseg_") for p in results.glob("oseg_*.json"))
+    if not worlds:
+        raise ConfigError(f"{results}: no oseg_<world>.json; run `real-mini reproduce` first")
+    for world in worlds:
+        il_path = results / f"il_{world}.json"
+        if not il_path.is_file():
+            raise ConfigError(f"{il_path}: missing; the reproduce run of {world} did not finish")
+        oseg = json.loads((results / f"oseg_{world}.json").read_text())
+        ship(shipped_models(oseg, json.loads(il_path.read_text())), world, dest)
+    return worlds

@@ -20,13 +20,19 @@ from real_mini.experiments.course.closed import (
 )
 from real_mini.experiments.course.common import (
     CHECKPOINTS,
+    LIVE_RECIPES,
     RENDER_SIZE,
     REPO,
     TINY_MODEL,
     TINY_SIZES,
     WORK,
-    load_or_train,
+    committed_results,
+    course_model,
+    model_card,
+    shipped,
     tiny_world,
+    train_live,
+    world_of,
 )
 from real_mini.experiments.course.incremental import (
     closed_predictions_figure,
@@ -50,6 +56,7 @@ from real_mini.experiments.course.scenes import render_views, scan_summary, side
 
 __all__ = [
     "CHECKPOINTS",
+    "LIVE_RECIPES",
     "RENDER_SIZE",
     "REPO",
     "TINY_MODEL",
@@ -57,6 +64,7 @@ __all__ = [
     "WORK",
     "box_edges",
     "closed_predictions_figure",
+    "committed_results",
     "confidence_gap",
     "describe_logits",
     "discover_scan",
@@ -64,7 +72,6 @@ __all__ = [
     "failure_figure",
     "fit_logits",
     "il_table",
-    "load_or_train",
     "loop_plot",
     "loop_strip",
     "method_scores",
@@ -82,5 +89,10 @@ __all__ = [
     "synthetic_unknown_auroc",
     "tiny_world",
     "unknown_filter_report",
+    "course_model",
+    "model_card",
+    "shipped",
+    "train_live",
+    "world_of",
     "val_threshold",
 ]

@@ -1,18 +1,33 @@
-"""What every notebook shares: the work folder, shipped checkpoints, tiny worlds and models."""
+"""What every notebook shares: the work folder, shipped checkpoints, tiny worlds, live runs.
+
+A notebook gets a model in one of two explicit ways, and says which:
+
+* :func:`shipped` loads a checkpoint that ``real-mini reproduce --full`` trained and
+  ``real-mini ship`` copied into ``data_samples/checkpoints`` (M_c, M_o, the upper
+  bound and the REAL incremental models of both worlds);
+* :func:`train_live` trains one run here, in about a minute, with exactly the
+  config the cell passes (a finished run of the same config is reused).
+
+:func:`course_model` picks between them for the notebooks' ``RETRAIN`` switch, and
+:func:`model_card` says in one paragraph what a checkpoint is and how it was trained.
+"""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
+from real_mini.data.dataset import open_dataset
 from real_mini.data.generate import generate_world
-from real_mini.data.taxonomy import Split
-from real_mini.model.network import RealNet, load_checkpoint
+from real_mini.data.taxonomy import SPLITS, Split, get_split
+from real_mini.model.network import RealNet, load_checkpoint, read_checkpoint
 from real_mini.training.trainer import TrainConfig
 
 REPO = Path(__file__).resolve().parents[3]
-#: where the lead ships pre-trained course checkpoints (``kitti_closed.pt``, ``kitti_open.pt``).
-CHECKPOINTS = REPO / "data_samples" / "checkpoints"
+#: the checkpoints ``real-mini ship`` writes (``<world>_<name>.pt`` and ``<world>_metrics.json``);
+#: ``$REAL_MINI_CHECKPOINTS`` points the course at another folder.
+CHECKPOINTS = Path(os.environ.get("REAL_MINI_CHECKPOINTS") or REPO / "data_samples" / "checkpoints")
 #: scratch folder of the notebooks (worlds, live runs); safe to delete. ``_work`` under the
 #: directory the kernel starts in (a notebook's own folder in Jupyter and under nbval), or
 #: ``$REAL_MINI_WORK``: never inside the installed package.
@@ -21,40 +36,117 @@ WORK = Path(os.environ.get("REAL_MINI_WORK") or Path.cwd() / "_work").resolve()
 TINY_MODEL = {"widths": [8, 16, 32], "feat_dim": 32}
 TINY_SIZES = {"train": 8, "val": 2, "test": 4}
 RENDER_SIZE = {"width": 960, "height": 600}
+#: what ``course_model(..., retrain=True)`` trains live: a tiny M_c, then M_o from it
+#: (r = the world's ``num_redundant_for``, so every novel class can be promoted in turn).
+LIVE_RECIPES = {
+    "closed": {"epochs": 8, "lr": 0.02, "batch_size": 2, "model": TINY_MODEL},
+    "open": {"epochs": 4, "batch_size": 2},
+}
+STAGE_NAMES = {"closed": "M_c, the closed-set model (Eq. 1)",
+               "open": "M_o, the open-set model (Eq. 8)",
+               "upper": "the upper bound (all classes labelled, trained from scratch)",
+               "incremental": "M_i, an incremental model (Eq. 11)"}
 
 
 def tiny_world(out: str | Path | None = None, sizes: dict[str, int] | None = None,
                seed: int = 0, world: str = "kitti") -> Path:
-    """Generate (or reuse) a small KITTI-like (or nuScenes-like) world for live training."""
+    """Generate (or reuse) a small KITTI-like (or nuScenes-like) world for live training.
+
+    Its scans are the first ones of the full world of the same seed (scan seeds do
+    not depend on the split sizes), so the shipped models never saw its test scans.
+    """
     default = WORK / ("world" if world == "kitti" else f"world_{world}")
     out = Path(out) if out is not None else default
     return generate_world(world, out, sizes or TINY_SIZES, seed=seed, progress=False)
 
 
-def load_or_train(
-    stage: str, root: Path, retrain: bool = False, init: str | Path | None = None,
-    work: str | Path | None = None, split: Split | None = None, **train_kw,
-) -> tuple[RealNet, Path]:
-    """A shipped checkpoint (``data_samples/checkpoints/kitti_<stage>.pt``) or a live run.
+def shipped(world: str, name: str) -> tuple[RealNet, Path]:
+    """The shipped checkpoint ``<world>_<name>.pt``: ``closed``, ``open``, ``upper``, ``il``
+    (KITTI world, 18 + 1) or ``il_step1`` ... ``il_step4`` (nuScenes world, one class per step)."""
+    path = CHECKPOINTS / f"{world}_{name}.pt"
+    if not path.is_file():
+        have = sorted(p.stem for p in CHECKPOINTS.glob("*.pt"))
+        raise FileNotFoundError(
+            f"{path}: no such shipped checkpoint (shipped: {', '.join(have) or 'none'}); make "
+            "them with `real-mini reproduce --full --out runs/full` and `real-mini ship "
+            "--results runs/full`, or set RETRAIN = True to train tiny models live")
+    return load_checkpoint(path, split=get_split(world))[0], path
 
-    ``retrain=False`` loads the shipped checkpoint when it exists (only M_c and M_o of
-    the KITTI world are shipped); otherwise (or
-    with ``retrain=True``) the stage is trained into ``<work>/<run name>``, or
-    reused when a finished run of the same config is already there (a run of
-    another config in that scratch folder is deleted and retrained).
+
+def committed_results(kind: str, world: str, mode: str = "full") -> dict:
+    """A committed ``reproduce`` result (``docs/results/<mode>/<kind>_<world>.json``), so the
+    notebooks quote the same numbers as the README; ``kind``: oseg, il or open_world."""
+    path = REPO / "docs" / "results" / mode / f"{kind}_{world}.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not committed; `real-mini reproduce --{mode}` writes it")
+    return json.loads(path.read_text())
+
+
+def world_of(split: Split) -> str:
+    """The world name (``kitti``, ``nuscenes``) whose split ``split`` is."""
+    return next(world for world, s in SPLITS.items() if s == split)
+
+
+def train_live(stage: str, world: str, root: str | Path, name: str,
+               init: str | Path | None = None, work: str | Path | None = None,
+               **train_kw) -> tuple[RealNet, Path]:
+    """Train ``stage`` on ``root`` into ``<work>/<name>`` with exactly ``train_kw``.
+
+    A finished run of the same config in that folder is reused; a run of another
+    config there is replaced (it is the notebooks' scratch folder).
     """
     from real_mini.experiments.oseg import train_or_reuse  # heavy imports stay lazy
 
-    shipped = CHECKPOINTS / f"kitti_{stage}.pt"
-    course_stage = stage in ("closed", "open") and train_kw.get("world", "kitti") == "kitti"
-    if not retrain and course_stage and shipped.is_file():
-        print(f"loading the shipped checkpoint {shipped.relative_to(REPO)}")
-        return load_checkpoint(shipped, split=split, stage=stage)[0], shipped
-    name = train_kw.pop("name", stage)
     out = Path(work) if work is not None else WORK / "runs"
-    cfg = TrainConfig(stage=stage, data=str(root), out=str(out / name), init=None if init is None
-                      else str(init), model=dict(TINY_MODEL) if stage != "open" else {},
-                      **train_kw)
-    # the scratch folder: a run made with another config (or an older trainer) is replaced
+    cfg = TrainConfig(stage=stage, data=str(root), out=str(out / name), world=world,
+                      init=None if init is None else str(init), **train_kw)
     path = train_or_reuse(cfg, force=True)
-    return load_checkpoint(path, split=split, stage=stage)[0], path
+    return load_checkpoint(path, split=get_split(world), stage=stage)[0], path
+
+
+def course_model(stage: str, world: str, root: str | Path, retrain: bool = False,
+                 init: str | Path | None = None, work: str | Path | None = None,
+                 ) -> tuple[RealNet, Path]:
+    """M_c (``closed``) or M_o (``open``) for a notebook: the shipped model, or with
+    ``retrain`` a tiny live one (:data:`LIVE_RECIPES`; M_o from the ``init`` M_c)."""
+    from real_mini.experiments.oseg import num_redundant_for
+
+    if not retrain:
+        return shipped(world, stage)
+    kw = dict(LIVE_RECIPES[stage])
+    if stage == "open":
+        kw["num_redundant"] = num_redundant_for(get_split(world))
+    return train_live(stage, world, root, f"{world}-{stage}", init=init, work=work, **kw)
+
+
+def model_card(path: str | Path):
+    """One Markdown paragraph: which model ``path`` is, and how and on how much it was trained."""
+    from IPython.display import Markdown
+
+    path = Path(path)
+    payload = read_checkpoint(path)
+    cfg, model_cfg = payload["train_config"], payload["model_config"]
+    what = STAGE_NAMES[payload["stage"]]
+    if cfg["stage"] == "incremental":
+        what += f", method `{cfg['method']}`, {cfg['step']} novel class(es) known"
+    record_file = path.parent / f"{cfg['world']}_metrics.json"
+    shipped = json.loads(record_file.read_text()) if record_file.is_file() else {"models": {}}
+    record = shipped["models"].get(path.name)
+    params = f"{payload['num_parameters']:,} parameters"
+    if record is not None:
+        trained = record["trained"]
+        novel = (f", mIoU_novel {record['miou_novel']:.1f}" if record["knows_novel"] else "")
+        return Markdown(
+            f"**Loaded** `{path.name}`: {what}. Shipped with the repository: a "
+            f"`{trained['backbone']}` backbone, {params}, trained by `real-mini reproduce` "
+            f"for {trained['epochs']} epochs on {trained['train_scans']} training scans of the "
+            f"{cfg['world']} world. On the first {shipped['test_scans']} test scans it scores "
+            f"mIoU_old {record['miou_old']:.1f}{novel}.")
+    data = Path(cfg["data"])
+    scans = len(open_dataset(data, "train")) if data.is_dir() else "?"
+    widths = model_cfg["widths"]
+    return Markdown(
+        f"**Trained live** in `{path.parent}`: {what}. A `{model_cfg['backbone']}` backbone "
+        f"with widths {list(widths)}, {params}, {cfg['epochs']} epochs on {scans} training "
+        f"scans of the {cfg['world']} world.")
+

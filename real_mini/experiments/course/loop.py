@@ -14,7 +14,8 @@ from real_mini.evaluation.evaluate import predict_scan
 from real_mini.experiments.course.common import (
     RENDER_SIZE,
     WORK,
-    load_or_train,
+    train_live,
+    world_of,
 )
 from real_mini.model.network import RealNet, load_checkpoint
 from real_mini.rendering.figures import panels
@@ -145,9 +146,9 @@ def open_world_loop(root: Path, init: str | Path, split: Split, threshold: float
             found, counts = discovery_round(ckpt, train, split, k, threshold)
             stats.update(counts)
             extra["novel_labels"] = str(save_labels(work / f"loop-{k}-labels.npz", found))
-        model, path = load_or_train("incremental", root, init=ckpt, split=split, work=work,
-                                    name=f"loop-{labels}-{k}", world=split.taxonomy.name,
-                                    step=k, method="real", **extra, **train_kw)
+        model, path = train_live("incremental", world_of(split), root, f"loop-{labels}-{k}",
+                                 init=ckpt, work=work, step=k, method="real", **extra,
+                                 **train_kw)
         ckpt = str(path)
         stats["pseudo_labels"] = load_checkpoint(path, split=split)[1].get("pseudo_label_quality")
         m = il_metrics(model, test, split, len(split.novel))
