@@ -49,7 +49,6 @@ from real_mini.experiments.course.loop import (
     loop_plot,
     loop_strip,
     object_table,
-    open_world_loop,
 )
 from real_mini.experiments.course.redundancy import describe_logits, fit_logits, synthesis_figure
 from real_mini.experiments.course.scenes import render_views, scan_summary, side_by_side
@@ -78,7 +77,6 @@ __all__ = [
     "most_novel_scan",
     "novel_confusion",
     "object_table",
-    "open_world_loop",
     "pseudo_label_figure",
     "pseudo_label_sweep",
     "render_views",

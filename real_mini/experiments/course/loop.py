@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -11,13 +9,8 @@ from real_mini.data.dataset import model_labels
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
 from real_mini.evaluation.evaluate import predict_scan
-from real_mini.experiments.course.common import (
-    RENDER_SIZE,
-    WORK,
-    train_live,
-    world_of,
-)
-from real_mini.model.network import RealNet, load_checkpoint
+from real_mini.experiments.course.common import RENDER_SIZE
+from real_mini.model.network import RealNet
 from real_mini.rendering.figures import panels
 from real_mini.rendering.renderer import render_points
 from real_mini.rendering.views import (
@@ -119,47 +112,6 @@ def discover_scan(model: RealNet, scan: Scan, split: Split, threshold: float, st
     return r, objects, simulate_annotator(scan, objects, split, step)
 
 
-def open_world_loop(root: Path, init: str | Path, split: Split, threshold: float, steps: int,
-                    labels: str = "discovered", work: str | Path | None = None,
-                    **train_kw) -> list[dict]:
-    """``steps`` rounds of discover -> annotate -> REAL IL step, each from the previous model.
-
-    ``labels="discovered"``: the simulated annotator labels only the objects that
-    DBSCAN finds among the flagged points (:func:`discovery_round`, saved with
-    :func:`save_labels` and passed as ``novel_labels``); ``labels="all"``: every
-    point of the new class is labelled (the paper's assumption). Each round
-    reports the discovery counts and the test metrics (mIoU_novel over all
-    novel classes, so it climbs as classes are added, as in Tab. 5).
-    """
-    from real_mini.data.dataset import open_dataset
-    from real_mini.data.labels import save_labels
-    from real_mini.evaluation.evaluate import il_metrics
-    from real_mini.experiments.open_world import discovery_round
-
-    work = Path(work) if work is not None else WORK / f"runs_{split.taxonomy.name}"
-    train, test = open_dataset(root, "train"), open_dataset(root, "test")
-    rounds, ckpt = [], str(init)
-    for k in range(1, steps + 1):
-        stats: dict = {"step": k, "class": split.novel[k - 1]}
-        extra = {}
-        if labels == "discovered":
-            found, counts = discovery_round(ckpt, train, split, k, threshold)
-            stats.update(counts)
-            extra["novel_labels"] = str(save_labels(work / f"loop-{k}-labels.npz", found))
-        model, path = train_live("incremental", world_of(split), root, f"loop-{labels}-{k}",
-                                 init=ckpt, work=work, step=k, method="real", **extra,
-                                 **train_kw)
-        ckpt = str(path)
-        stats["pseudo_labels"] = load_checkpoint(path, split=split)[1].get("pseudo_label_quality")
-        m = il_metrics(model, test, split, len(split.novel))
-        stats["test"] = {key: round(float(m[key]), 1) for key in ("miou", "miou_novel",
-                                                                   "miou_old")}
-        stats["iou"] = m["iou"]
-        stats["model"], stats["checkpoint"] = model, ckpt
-        rounds.append(stats)
-    return rounds
-
-
 def loop_strip(scan: Scan, split: Split, m_c: RealNet, m_o: RealNet, steps: list[dict],
                thresholds: list[float]) -> Figure:
     """Paper Fig. 7: GT | closed-set M_c | open-set M_o | after each IL step, unknown pink.
@@ -180,7 +132,7 @@ def loop_strip(scan: Scan, split: Split, m_c: RealNet, m_o: RealNet, steps: list
     images = [render_points(scan.xyz, prediction_colors(lab, split), cam, point_size=3.0,
                             **RENDER_SIZE) for lab in labels]
     legend = prediction_legend(labels, split)
-    return panels(images, titles, legend=legend, ncols=len(images), panel_width=5.0)
+    return panels(images, titles, legend=legend, ncols=min(4, len(images)), panel_width=5.0)
 
 
 def loop_plot(closed_row: dict, runs: dict[str, list[dict]], split: Split) -> Figure:
