@@ -137,7 +137,7 @@ def model_card(path: str | Path):
         trained = record["trained"]
         novel = (f", mIoU_novel {record['miou_novel']:.1f}" if record["knows_novel"] else "")
         return Markdown(
-            f"**Loaded** `{path.name}`: {what}. Shipped with the repository: a "
+            f"**`{path.name}`**: {what}. Shipped with the repository: a "
             f"`{trained['backbone']}` backbone, {params}, trained by `real-mini reproduce` "
             f"for {trained['epochs']} epochs on {trained['train_scans']} training scans of the "
             f"{cfg['world']} world. On the first {shipped['test_scans']} test scans it scores "
