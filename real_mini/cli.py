@@ -115,7 +115,7 @@ def _reproduce(a: argparse.Namespace) -> None:
 def _ship(a: argparse.Namespace) -> None:
     from real_mini.experiments.ship import ship_results
 
-    for world in ship_results(a.results, a.out):
+    for world in ship_results(a.results, a.out, force=a.force):
         print(f"shipped the {world} models to {a.out}")
 
 
@@ -258,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "course's checkpoints (half precision, with check metrics)")
     s.add_argument("--results", required=True, help="a `real-mini reproduce` output folder")
     s.add_argument("--out", default="data_samples/checkpoints")
+    s.add_argument("--force", action="store_true", help="replace models already shipped there")
     s.set_defaults(func=_ship)
 
     q = sub.add_parser("reproduce", help="train, evaluate and draw every experiment table")

@@ -42,7 +42,7 @@ def reproduce(
         t = time.time()
         il = run_il(result, out, mode, device=device, force=force)
         if ship_to and data is None:
-            ship(shipped_models(result, il), world, ship_to)
+            ship(shipped_models(result, il), world, ship_to, force=force)
         parts.append(il_markdown(il, get_split(world)))
         timings.append((f"{world} IL", time.time() - t))
         if len(get_split(world).novel) > 1 and data is None:

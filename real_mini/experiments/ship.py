@@ -77,9 +77,14 @@ def training_record(checkpoint: str | Path) -> dict:
             "num_parameters": payload["num_parameters"]}
 
 
-def ship(checkpoints: dict[str, str], world: str, dest: str | Path, seed: int = 0) -> Path:
-    """Copy ``{name: path}`` into ``dest`` as ``<world>_<name>.pt`` with their metrics."""
+def ship(checkpoints: dict[str, str], world: str, dest: str | Path, seed: int = 0,
+         force: bool = False) -> Path:
+    """Copy ``{name: path}`` into ``dest`` as ``<world>_<name>.pt`` with their metrics;
+    shipped files already there are replaced only with ``force``."""
     dest = Path(dest)
+    there = [f"{world}_{name}.pt" for name in checkpoints if (dest / f"{world}_{name}.pt").exists()]
+    if there and not force:
+        raise ConfigError(f"{dest} already holds {', '.join(there)}; pass --force to replace them")
     data = check_world(world, dest / ".check" / world, seed)
     record = {}
     for name, path in checkpoints.items():
@@ -93,7 +98,7 @@ def ship(checkpoints: dict[str, str], world: str, dest: str | Path, seed: int = 
     return dest
 
 
-def ship_results(results: str | Path, dest: str | Path) -> list[str]:
+def ship_results(results: str | Path, dest: str | Path, force: bool = False) -> list[str]:
     """Ship the models of every world of a ``real-mini reproduce`` folder; returns the worlds."""
     results = Path(results)
     worlds = sorted(p.stem.removeprefix("oseg_") for p in results.glob("oseg_*.json"))
@@ -104,5 +109,5 @@ def ship_results(results: str | Path, dest: str | Path) -> list[str]:
         if not il_path.is_file():
             raise ConfigError(f"{il_path}: missing; the reproduce run of {world} did not finish")
         oseg = json.loads((results / f"oseg_{world}.json").read_text())
-        ship(shipped_models(oseg, json.loads(il_path.read_text())), world, dest)
+        ship(shipped_models(oseg, json.loads(il_path.read_text())), world, dest, force=force)
     return worlds
