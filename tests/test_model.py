@@ -165,3 +165,22 @@ def test_surface_features_see_no_heading():
     road = (pts[:, 2] < -1.5) & (pts[:, :2].norm(dim=1) < 15)  # the ground near the car
     row, col, _ = project(pts[road, :3], h, w, up, down)
     assert f0[0, 3][row, col].median() > 0.9  # its normal points up
+
+
+@pytest.mark.parametrize("backbone", ["range_resunet", "range_unet"])
+def test_folded_batchnorm_computes_the_same_logits_and_leaves_the_model_alone(backbone):
+    from real_mini.model.fusion import fold_batchnorm
+
+    torch.manual_seed(0)
+    model = RealNet(ModelConfig(num_classes=18, num_redundant=3, backbone=backbone, **SMALL))
+    pts, b = _points()
+    model.train()
+    model(pts, b, 1)  # move the BatchNorm statistics away from their initial values
+    model.eval()
+    folded = fold_batchnorm(model)
+    bn = torch.nn.modules.batchnorm._BatchNorm
+    assert not any(isinstance(m, bn) for m in folded.modules())
+    assert any(isinstance(m, bn) for m in model.modules())  # the original keeps its layers
+    with torch.no_grad():
+        a, f = model.logits_open(model(pts, b, 1)), folded.logits_open(folded(pts, b, 1))
+    assert torch.allclose(a, f, atol=1e-4)

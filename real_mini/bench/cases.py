@@ -199,12 +199,16 @@ def bench_model(repeats: int) -> dict:
 
 
 def _bench_one(name: str, threads: int, scans, labels, repeats: int) -> dict:
+    from real_mini.model.fusion import fold_batchnorm
+
     model = _model(name)
     gc.collect()
     rss0 = rss_gb()
     reset_peak_rss()
     inf = repeat(inference_fn(model, scans[0].points), repeats, warmup=1)
     inf_peak = peak_rss_since_reset_gb()
+    # the same model with its BatchNorms folded into the layers before them (model/fusion.py)
+    folded = repeat(inference_fn(fold_batchnorm(model), scans[0].points), repeats, warmup=1)
     closed = _model(name, num_redundant=0)
     step = train_step_fn(closed, [s.points for s in scans], labels, batch_size=2)
     reset_peak_rss()
@@ -214,6 +218,7 @@ def _bench_one(name: str, threads: int, scans, labels, repeats: int) -> dict:
         "backbone": name, "threads": threads,
         "parameters": model.num_parameters(), "points": len(scans[0]),
         "inference_ms": _scale(summarize(inf), 1e3),
+        "inference_folded_ms": _scale(summarize(folded), 1e3),
         "train_batch": 2, "train_s_per_batch": summarize(tr),
         "train_scans_per_s": 2 / statistics.median(tr),
         "rss_before_gb": rss0, "peak_rss_gb": peak_rss_gb(),

@@ -83,6 +83,12 @@ def markdown(r: dict) -> str:
         rows.append(f"| inference, {name} ({b['parameters']:,} params), one {b['points']:,}-pt "
                     f"scan | {_fmt(b['inference_ms'], ' ms', 0)} | <= 100 ms | {ref_inf} | "
                     f"{'yes' if b['inference_ms']['median'] <= 100 else 'NO'} |")
+        if "inference_folded_ms" in b:
+            f = b["inference_folded_ms"]
+            rows.append(f"| inference, {name}, BatchNorm folded (`fold_batchnorm`) | "
+                        f"{_fmt(f, ' ms', 0)} | <= 100 ms | unfolded: "
+                        f"{b['inference_ms']['median']:.0f} ms | "
+                        f"{'yes' if f['median'] <= 100 else 'NO'} |")
         rows.append(f"| training, {name}, batch of 2 scans (fwd + bwd + Adam) | "
                     f"{b['train_scans_per_s']:.2f} scans/s; "
                     f"{_fmt(b['train_s_per_batch'], ' s/batch', 2)} | (none) | {ref_tr} | - |")

@@ -104,11 +104,10 @@ class RangeUNet(nn.Module):
         """The network's input image: per-pixel means of the point features + occupancy."""
         return scatter_mean_image(feats, batch, row, col, batch_size, self.height, self.width)
 
-    def point_inputs(self, feats: torch.Tensor, img: torch.Tensor,
-                     flat: torch.Tensor) -> torch.Tensor:
-        """(n, 6) inputs of the per-point MLP: the point's features and its relative depth."""
-        rel_depth = feats[:, 4:5] - img[:, 4].reshape(-1).index_select(0, flat)[:, None]
-        return torch.cat([feats, rel_depth], dim=1)
+    def point_inputs(self, feats: torch.Tensor, pixel: torch.Tensor) -> torch.Tensor:
+        """(n, 6) inputs of the per-point MLP: the point's features and its depth relative to
+        its pixel (``pixel``: the input image's channels at each point's pixel)."""
+        return torch.cat([feats, feats[:, 4:5] - pixel[:, 4:5]], dim=1)
 
     def forward(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int,
                 subset: torch.Tensor | None = None) -> torch.Tensor:
@@ -126,10 +125,13 @@ class RangeUNet(nn.Module):
         flat = (batch * self.height + row) * self.width + col
         if subset is not None:  # training on a sample of the points: the image saw them all
             flat, feats = flat.index_select(0, subset), feats.index_select(0, subset)
+        # one gather of the decoder's features and the input image at each point's pixel;
         # index_select, not advanced indexing: its backward (index_add) is deterministic on
         # CPU, while that of x[batch, row, col] (index_put with accumulate) is not.
-        pix = x.permute(0, 2, 3, 1).reshape(-1, x.shape[1]).index_select(0, flat)
-        pts = self.point_mlp(self.point_inputs(feats, img, flat))
+        both = torch.cat([x, img], dim=1)
+        pixel = both.permute(0, 2, 3, 1).reshape(-1, both.shape[1]).index_select(0, flat)
+        pix, pixel_img = pixel[:, :x.shape[1]], pixel[:, x.shape[1]:]
+        pts = self.point_mlp(self.point_inputs(feats, pixel_img))
         return self.fuse(torch.cat([pix, pts], dim=1))
 
 
@@ -142,12 +144,10 @@ class RangeResUNet(RangeUNet):
               col: torch.Tensor, batch_size: int) -> torch.Tensor:
         return surface_features(super().image(feats, batch, row, col, batch_size))
 
-    def point_inputs(self, feats: torch.Tensor, img: torch.Tensor,
-                     flat: torch.Tensor) -> torch.Tensor:
+    def point_inputs(self, feats: torch.Tensor, pixel: torch.Tensor) -> torch.Tensor:
         """z, remission, range, the depth relative to the pixel, and the pixel's normal and
         incidence: the point's own yaw-invariant geometry."""
-        pixel = img[:, 2:5].permute(0, 2, 3, 1).reshape(-1, 3).index_select(0, flat)
-        return torch.cat([feats[:, 2:5], feats[:, 4:5] - pixel[:, :1], pixel[:, 1:]], dim=1)
+        return torch.cat([feats[:, 2:5], feats[:, 4:5] - pixel[:, 2:3], pixel[:, 3:5]], dim=1)
 
 
 BACKBONES = {"range_resunet": RangeResUNet, "range_unet": RangeUNet}
