@@ -1,5 +1,5 @@
-"""The OSeg experiments of the paper on our benchmark: Tab. 1, Tab. 2, Fig. 3, Fig. 5,
-the Fig. 6 renders, and the plain vs ground-aware synthesis ablation.
+"""The OSeg experiments of the paper on our benchmark: Tab. 1, Tab. 2, Fig. 3, the Fig. 5
+renders, the Fig. 6 sweeps, and the plain vs ground-aware synthesis ablation.
 
 Every model is trained through :func:`real_mini.training.trainer.train` into
 ``<out>/runs/<world>/<name>/`` and reused when a finished run with the same
@@ -47,7 +47,7 @@ class Protocol:
     closed_epochs: int
     open_epochs: int
     upper_epochs: int
-    sweeps: dict[str, list[float]] = field(default_factory=dict)  # Fig. 5: KITTI world only
+    sweeps: dict[str, list[float]] = field(default_factory=dict)  # Fig. 6: KITTI world only
     ablations: bool = True
     il_epochs: int = 4
     il_head_lr_scale: float = 1.0  # TrainConfig.head_lr_scale of REAL's IL steps
@@ -189,7 +189,8 @@ def run_oseg(
 
 def oseg_figures(result: dict, figs: Path, device: str = "cpu",
                  collected: dict | None = None) -> list[Path]:
-    """Fig. 3, PR / ROC, Fig. 5 and Fig. 6 of one world from its result and checkpoints.
+    """Fig. 3, PR / ROC, Fig. 5 (renders) and Fig. 6 (sweeps) of one world, from its result
+    and checkpoints.
 
     ``collected`` (test-split scores per method) is recomputed when not given,
     so ``real-mini figures --results DIR`` redraws everything from checkpoints.
@@ -217,9 +218,9 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
     if sweep_keys:
         points = {p: [(float(k.split("=")[1]), v) for k, v in result["variants"].items()
                       if k.startswith(p + "=")] for p in sweep_keys}
-        written.append(save_png(sweep_plot(points), figs / f"fig5_sweeps_{world}.png"))
+        written.append(save_png(sweep_plot(points), figs / f"fig6_sweeps_{world}.png"))
     written.append(render_comparison(m_c, m_o, test, split, rows,
-                                     figs / f"fig6_open_vs_closed_{world}.png", device))
+                                     figs / f"fig5_open_vs_closed_{world}.png", device))
     return written
 
 
@@ -273,7 +274,7 @@ def oseg_markdown(result: dict) -> str:
         lines.append("")
     sweep_keys = sorted({k.split("=")[0] for k in variants if "=" in k})
     if sweep_keys:
-        lines += [f"### Fig. 5: sweeps, {world} world", "",
+        lines += [f"### Fig. 6: sweeps, {world} world", "",
                   "| Parameter | Value | " + _METRIC_HEAD, "|---|---|" + _METRIC_RULE]
         for p in sweep_keys:
             for k in sorted((k for k in variants if k.startswith(p + "=")),

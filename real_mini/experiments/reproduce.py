@@ -1,6 +1,6 @@
 """``real-mini reproduce``: every experiment of the paper on our benchmark, one command.
 
-For each world: the OSeg experiments (Tab. 1, Tab. 2, Fig. 3, Fig. 5, Fig. 6)
+For each world: the OSeg experiments (Tab. 1, Tab. 2, Fig. 3, Fig. 5 renders, Fig. 6 sweeps)
 and then the incremental-learning ones (Tab. 3 / Tab. 4, and on the nuScenes
 world Tab. 5, Fig. 7 and the open-world loop of discovered objects). Results
 go to ``<out>/`` (``oseg_<world>.*``, ``il_<world>.*``, ``open_world_<world>.*``,

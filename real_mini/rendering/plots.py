@@ -1,5 +1,5 @@
 """Matplotlib plots of the OSeg experiments: score histograms (Fig. 3), PR / ROC
-curves (Tab. 1 methods) and hyper-parameter sweeps (Fig. 5). Agg canvas only."""
+curves (Tab. 1 methods) and hyper-parameter sweeps (Fig. 6). Agg canvas only."""
 
 from __future__ import annotations
 
@@ -26,20 +26,29 @@ def _figure(w: float, h: float) -> Figure:
 def score_histograms(
     scores: Mapping[str, tuple[np.ndarray, np.ndarray]], bins: int = 40
 ) -> Figure:
-    """Fig. 3: per method, the unknown score of old-class vs novel points (densities)."""
-    fig = _figure(4.2 * len(scores), 3.4)
-    axes = fig.subplots(1, len(scores), squeeze=False)[0]
-    for ax, (method, (is_unknown, s)) in zip(axes, scores.items(), strict=True):
+    """Fig. 3: per method, the unknown score of old-class vs novel points.
+
+    Top row: densities (each group's shape); bottom row: point counts on a log axis,
+    which shows what the densities hide: novel points are about 1 in 100, so even a
+    thin tail of old points outnumbers them at high scores (why AUPR stays low).
+    """
+    fig = _figure(4.2 * len(scores), 5.6)
+    axes = fig.subplots(2, len(scores), squeeze=False)
+    for k, (method, (is_unknown, s)) in enumerate(scores.items()):
         lo, hi = float(np.min(s)), float(np.max(s))
         edges = np.linspace(lo, hi if hi > lo else lo + 1, bins + 1)
-        ax.hist(s[~is_unknown], edges, density=True, alpha=0.6, color="tab:blue",
-                label="old classes")
-        ax.hist(s[is_unknown], edges, density=True, alpha=0.6, color="deeppink",
-                label="novel (unknown)")
-        ax.set_title(f"({chr(97 + list(scores).index(method))}) {_display(method)}")
-        ax.set_xlabel("score of the unknown class")
-        ax.set_ylabel("density")
-        ax.legend(fontsize=8)
+        n_old, n_new = int((~is_unknown).sum()), int(is_unknown.sum())
+        for ax, density in ((axes[0, k], True), (axes[1, k], False)):
+            ax.hist(s[~is_unknown], edges, density=density, alpha=0.6, color="tab:blue",
+                    label=f"old classes ({n_old:,} points)")
+            ax.hist(s[is_unknown], edges, density=density, alpha=0.6, color="deeppink",
+                    label=f"novel = unknown ({n_new:,})")
+            ax.set_xlabel("score of the unknown class")
+        axes[0, k].set_title(f"({chr(97 + k)}) {_display(method)}")
+        axes[0, k].set_ylabel("density (each group sums to 1)")
+        axes[0, k].legend(fontsize=7)
+        axes[1, k].set_yscale("log")
+        axes[1, k].set_ylabel("points (log scale)")
     fig.tight_layout()
     return fig
 
@@ -54,6 +63,10 @@ def pr_roc_curves(scores: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure
         name = _display(method)
         ax_pr.plot(np.r_[0, tp / n_pos], np.r_[1, tp / (tp + fp)], label=name)
         ax_roc.plot(np.r_[0, fp / n_neg], np.r_[0, tp / n_pos], label=name)
+        prevalence = n_pos / (n_pos + n_neg)
+    # a random score has precision = the share of novel points at every recall
+    ax_pr.axhline(prevalence, color="0.5", lw=0.8, ls="--",
+                  label=f"random score ({100 * prevalence:.1f} % novel)")
     ax_pr.set(xlabel="recall", ylabel="precision", title="precision-recall", xlim=(0, 1),
               ylim=(0, 1.02))
     ax_roc.plot([0, 1], [0, 1], color="0.7", lw=0.8, ls="--")
@@ -65,22 +78,32 @@ def pr_roc_curves(scores: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure
 
 
 def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, dict]]]) -> Figure:
-    """Fig. 5: AUPR, AUROC and mIoU_old against each swept hyper-parameter."""
-    fig = _figure(4.0 * len(sweeps), 3.4)
-    axes = fig.subplots(1, len(sweeps), squeeze=False)[0]
-    for ax, (param, rows) in zip(axes, sweeps.items(), strict=True):
+    """The paper's Fig. 6: AUPR, AUROC and mIoU_old against each swept hyper-parameter.
+
+    One row per metric with its own zoomed axis (the differences are a few points),
+    test solid and val dashed (val is where a value would be chosen); one seed each.
+    """
+    metrics = (("aupr", "AUPR"), ("auroc", "AUROC"), ("miou_old", "mIoU_old"))
+    fig = _figure(3.6 * len(sweeps), 6.4)
+    axes = fig.subplots(len(metrics), len(sweeps), squeeze=False)
+    for col, (param, rows) in enumerate(sweeps.items()):
         rows = sorted(rows, key=lambda r: r[0])
-        x = [r[0] for r in rows]
-        for key, style in (("aupr", "o-"), ("auroc", "s-"), ("miou_old", "^-")):
-            ax.plot(range(len(x)), [r[1][key] for r in rows], style, label=key.upper()
-                    .replace("MIOU_OLD", "mIoU_old"))
-        ax.set_xticks(range(len(x)), [f"{v:g}" for v in x])
-        ax.set_xlabel(param)
-        ax.set_ylim(0, 100)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("%")
-    # one legend under the panels: inside a panel it covered a curve
-    handles, labels = axes[0].get_legend_handles_labels()
+        x = range(len(rows))
+        for row, (key, name) in enumerate(metrics):
+            ax = axes[row, col]
+            ax.plot(x, [r[1][key] for r in rows], "o-", color="tab:blue", label="test")
+            if all("val" in r[1] for r in rows):
+                ax.plot(x, [r[1]["val"][key] for r in rows], "s--", color="tab:orange",
+                        label="val")
+            ax.set_xticks(list(x), [f"{r[0]:g}" for r in rows])
+            ax.margins(y=0.25)
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel(f"{name} (%)")
+            if row == len(metrics) - 1:
+                ax.set_xlabel(param)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    fig.suptitle("sweeps around the paper's defaults (one seed per point)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     return fig

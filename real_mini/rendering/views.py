@@ -1,4 +1,4 @@
-"""Rendered predictions: the paper's Fig. 1 / Fig. 6 pattern (GT | closed-set | open-set),
+"""Rendered predictions: the paper's Fig. 1 / Fig. 5 pattern (GT | closed-set | open-set),
 unknown points in pink, known classes slightly dimmed so the pink stands out."""
 
 from __future__ import annotations
