@@ -63,8 +63,9 @@ def pr_roc_curves(scores: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure
         name = _display(method)
         ax_pr.plot(np.r_[0, tp / n_pos], np.r_[1, tp / (tp + fp)], label=name)
         ax_roc.plot(np.r_[0, fp / n_neg], np.r_[0, tp / n_pos], label=name)
-        prevalence = n_pos / (n_pos + n_neg)
-    # a random score has precision = the share of novel points at every recall
+    # a random score has precision = the share of novel points at every recall (every method
+    # is scored on the same points)
+    prevalence = float(np.mean(next(iter(scores.values()))[0]))
     ax_pr.axhline(prevalence, color="0.5", lw=0.8, ls="--",
                   label=f"random score ({100 * prevalence:.1f} % novel)")
     ax_pr.set(xlabel="recall", ylabel="precision", title="precision-recall", xlim=(0, 1),

@@ -18,9 +18,8 @@ import json
 import os
 from pathlib import Path
 
-from real_mini.data.dataset import open_dataset
 from real_mini.data.generate import generate_world
-from real_mini.data.taxonomy import SPLITS, Split, get_split
+from real_mini.data.taxonomy import get_split
 from real_mini.model.network import RealNet, load_checkpoint, read_checkpoint
 from real_mini.training.trainer import TrainConfig
 
@@ -82,11 +81,6 @@ def committed_results(kind: str, world: str, mode: str = "full") -> dict:
     return json.loads(path.read_text())
 
 
-def world_of(split: Split) -> str:
-    """The world name (``kitti``, ``nuscenes``) whose split ``split`` is."""
-    return next(world for world, s in SPLITS.items() if s == split)
-
-
 def train_live(stage: str, world: str, root: str | Path, name: str,
                init: str | Path | None = None, work: str | Path | None = None,
                **train_kw) -> tuple[RealNet, Path]:
@@ -123,6 +117,8 @@ def model_card(path: str | Path):
     """One Markdown paragraph: which model ``path`` is, and how and on how much it was trained."""
     from IPython.display import Markdown
 
+    from real_mini.experiments.ship import training_record
+
     path = Path(path)
     payload = read_checkpoint(path)
     cfg, model_cfg = payload["train_config"], payload["model_config"]
@@ -130,8 +126,9 @@ def model_card(path: str | Path):
     if cfg["stage"] == "incremental":
         what += f", method `{cfg['method']}`, {cfg['step']} novel class(es) known"
     record_file = path.parent / f"{cfg['world']}_metrics.json"
-    shipped = json.loads(record_file.read_text()) if record_file.is_file() else {"models": {}}
-    record = shipped["models"].get(path.name)
+    ship_record = (json.loads(record_file.read_text()) if record_file.is_file()
+                   else {"models": {}})
+    record = ship_record["models"].get(path.name)
     params = f"{payload['num_parameters']:,} parameters"
     if record is not None:
         trained = record["trained"]
@@ -140,13 +137,11 @@ def model_card(path: str | Path):
             f"**`{path.name}`**: {what}. Shipped with the repository: a "
             f"`{trained['backbone']}` backbone, {params}, trained by `real-mini reproduce` "
             f"for {trained['epochs']} epochs on {trained['train_scans']} training scans of the "
-            f"{cfg['world']} world. On the first {shipped['test_scans']} test scans it scores "
+            f"{cfg['world']} world. On the first {ship_record['test_scans']} test scans it scores "
             f"mIoU_old {record['miou_old']:.1f}{novel}.")
-    data = Path(cfg["data"])
-    scans = len(open_dataset(data, "train")) if data.is_dir() else "?"
-    widths = model_cfg["widths"]
+    trained = training_record(path)
     return Markdown(
-        f"**Trained live** in `{path.parent}`: {what}. A `{model_cfg['backbone']}` backbone "
-        f"with widths {list(widths)}, {params}, {cfg['epochs']} epochs on {scans} training "
-        f"scans of the {cfg['world']} world.")
+        f"**Trained live** in `{path.parent}`: {what}. A `{trained['backbone']}` backbone "
+        f"with widths {list(model_cfg['widths'])}, {params}, {trained['epochs']} epochs on "
+        f"{trained['train_scans'] or '?'} training scans of the {cfg['world']} world.")
 

@@ -114,7 +114,7 @@ def discover_scan(model: RealNet, scan: Scan, split: Split, threshold: float, st
 
 def loop_strip(scan: Scan, split: Split, m_c: RealNet, m_o: RealNet, steps: list[dict],
                thresholds: list[float]) -> Figure:
-    """Paper Fig. 7: GT | closed-set M_c | open-set M_o | after each IL step, unknown pink.
+    """Paper Fig. 8: GT | closed-set M_c | open-set M_o | after each IL step, unknown pink.
 
     ``thresholds``: λ_th of Eq. 10 for M_o and for each step's model, in that order.
     """
