@@ -54,13 +54,17 @@ class Protocol:
     # weight of the Lovász-softmax term in every stage: fine-tuning M_c without the loss
     # it learned with undid its small classes (docs/decisions.md, "Lovász in fine-tuning")
     lovasz: float = 0.0
+    # λ_syn of Eq. 8 per world, where it differs from the paper's 1: picked on val as the
+    # highest val AUROC whose val mIoU_old stays within 1 point of M_c's
+    # (docs/decisions.md, "λ_syn per world")
+    lambda_syn: dict[str, float] = field(default_factory=dict)
     batch_size: int = 1
     seed: int = 0
 
 
 SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
           "num_redundant": [1, 3, 5]}
-#: the paper's defaults (Sec. 5.2): the centre of every sweep.
+#: the paper's defaults (Sec. 5.2).
 DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
@@ -69,7 +73,7 @@ PROTOCOLS = {
     # "IL schedule", "Lovász in the fine-tuning stages"); the train scans do not depend on
     # the val / test counts, so the trained models do not either
     "full": Protocol({"train": 60, "val": 40, "test": 48}, 32, 4, 32, sweeps=SWEEPS,
-                     il_epochs=16, lovasz=1.0),
+                     il_epochs=16, lovasz=1.0, lambda_syn={"kitti": 3.0}),
 }
 
 
@@ -135,16 +139,20 @@ def run_oseg(
     t0 = time.time()
     upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs), force)
     timings["train upper"] = time.time() - t0
-    r_default = num_redundant_for(split)
+    # the recipe of M_o, and the centre of every sweep
+    centre = {**DEFAULTS, "num_redundant": num_redundant_for(split),
+              "lambda_syn": proto.lambda_syn.get(world, DEFAULTS["lambda_syn"])}
     sweeps = proto.sweeps if world == "kitti" else {}
-    open_runs: dict[str, dict] = {"real": {"num_redundant": r_default}}
-    if proto.ablations:
-        open_runs["lcal_only"] = {"synthesis": "none", "num_redundant": r_default}
-        open_runs["ground"] = {"synthesis": "ground", "num_redundant": r_default}
+    open_runs: dict[str, dict] = {"real": dict(centre)}
+    if proto.ablations:  # L_cal alone has no L_syn, so no λ_syn
+        open_runs["lcal_only"] = {**centre, "synthesis": "none",
+                                  "lambda_syn": DEFAULTS["lambda_syn"]}
+        open_runs["ground"] = {**centre, "synthesis": "ground"}
     for param, values in sweeps.items():
         for v in values:
-            if v != DEFAULTS[param]:  # the default point is the "real" run itself
-                open_runs[f"{param}={v:g}"] = {param: int(v) if param == "num_redundant" else v}
+            if v != centre[param]:  # the centre is the "real" run itself
+                open_runs[f"{param}={v:g}"] = {
+                    **centre, param: int(v) if param == "num_redundant" else v}
     t0 = time.time()
     open_ckpts = {}
     for name, kw in tqdm(open_runs.items(), desc=f"{world} OSeg runs", leave=False):
@@ -171,7 +179,7 @@ def run_oseg(
             if name == "real":
                 rows[method], collected[method] = row, c
     for param in sweeps:
-        variants[f"{param}={DEFAULTS[param]:g}"] = variants["real"]
+        variants[f"{param}={centre[param]:g}"] = variants["real"]
     timings["evaluate"] = time.time() - t0
 
     result = {"world": world, "mode": mode, "data": str(root), "table1": rows,
