@@ -3,13 +3,14 @@
 nbval runs the notebooks' cells in one thread and calls widget callbacks from code, so it
 cannot see what only a person's browser causes: widget messages handled on the kernel's
 other threads, many slider values in a row. This test starts JupyterLab on loopback
-(a free port, a token, temporary runtime and settings folders), opens a copy of notebook 3
-in headless Chromium (Debian's chromium and chromium-driver, driven through Selenium),
-runs every cell from the Run menu, moves the λ_th and azimuth sliders with the keyboard and
-drags the distance slider with the mouse,
-and checks that the kernel is alive with the explorer in its memory, that the image and the
-precision / recall text follow the sliders, and that no cell shows an error. Screenshots of
-a failing run are kept in ``test-artifacts/browser/`` (and the explorer after the moves of
+(a free port, a token, temporary runtime and settings folders), opens copies of the
+notebooks with widgets in headless Chromium (Debian's chromium and chromium-driver, driven
+through Selenium) and runs every cell from the Run menu. In notebook 3 it moves the
+explorer's λ_th and azimuth sliders with the keyboard and drags the distance slider with
+the mouse; in notebook 4 it moves the synthesis view's p_syn slider and clicks its resize
+toggle. It checks that the kernel is alive with the widget in its memory, that the image and
+the text beside it follow every move, and that no cell shows an error. Screenshots of a
+failing run are kept in ``test-artifacts/browser/`` (and of each widget after the moves of
 a passing one).
 
 It skips only where no Chromium can be installed; under CI (``CI`` set) a missing browser
@@ -33,7 +34,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-NOTEBOOK = "03_redundancy_classifiers.ipynb"
+NOTEBOOK = "03_redundancy_classifiers.ipynb"  # the explorer
+SYNTHESIS_NOTEBOOK = "04_unknown_synthesis.ipynb"  # the synthesis view
 ARTIFACTS = REPO / "test-artifacts" / "browser"
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
@@ -59,10 +61,11 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    """A JupyterLab server on loopback over a folder holding a copy of notebook 3."""
+    """A JupyterLab server on loopback over a folder holding copies of notebooks 3 and 4."""
     _need_browser()
     root = tmp_path_factory.mktemp("lab")
-    shutil.copy(REPO / "notebooks" / NOTEBOOK, root / NOTEBOOK)  # autosave stays out of the repo
+    for name in (NOTEBOOK, SYNTHESIS_NOTEBOOK):  # copies: autosave stays out of the repo
+        shutil.copy(REPO / "notebooks" / name, root / name)
     runtime, settings = root / ".runtime", root / ".settings"
     notify = settings / "@jupyterlab" / "apputils-extension"
     notify.mkdir(parents=True)
@@ -152,7 +155,7 @@ ERRORS = """
 return [...document.querySelectorAll('.jp-OutputArea-output')]
   .map(e => e.textContent).filter(t => /Traceback|\\w+Error: /.test(t));
 """
-EXPLORER = """
+WIDGET = """
 const box = [...document.querySelectorAll('.widget-vbox')].find(
   b => b.querySelector('.widget-image') && b.querySelector('.widget-slider'));
 if (!box) return null;
@@ -162,13 +165,18 @@ for (const s of box.querySelectorAll('.widget-slider')) {
   const label = (s.querySelector('.widget-label') || {}).textContent || '';
   sliders[label.trim()] = (s.querySelector('.widget-readout') || {}).textContent || '';
 }
-return {text: html.find(t => t.includes('precision')) || '', sliders: sliders,
+return {text: html.find(t => t.includes(arguments[0])) || '', sliders: sliders,
         src: box.querySelector('.widget-image').src};
 """
 
 
+def _widget(driver, marker: str) -> dict | None:
+    """The image widget's state: its text containing ``marker``, slider readouts, image."""
+    return driver.execute_script(WIDGET, marker)
+
+
 def _explorer(driver) -> dict | None:
-    return _js(driver, EXPLORER)
+    return _widget(driver, "precision")
 
 
 def _handle(driver, label: str):
@@ -180,13 +188,13 @@ def _handle(driver, label: str):
     raise AssertionError(f"no slider labelled {label!r}")
 
 
-def _kernel_says(lab, code: str) -> str:
+def _kernel_says(lab, code: str, notebook: str = NOTEBOOK) -> str:
     """Run ``code`` in the notebook's kernel through its connection file; its stdout."""
     from jupyter_client import BlockingKernelClient
 
     url = f"{lab['base']}/api/sessions?token={lab['token']}"
     sessions = json.load(urllib.request.urlopen(url, timeout=10))
-    (kernel_id,) = [s["kernel"]["id"] for s in sessions if s["path"].endswith(NOTEBOOK)]
+    (kernel_id,) = [s["kernel"]["id"] for s in sessions if s["path"].endswith(notebook)]
     client = BlockingKernelClient(connection_file=str(lab["runtime"] / f"kernel-{kernel_id}.json"))
     client.load_connection_file()
     client.start_channels()
@@ -212,31 +220,38 @@ def _move(driver, label: str, key: str, presses: int) -> None:
         time.sleep(0.15)
 
 
-def test_sliders_of_the_explorer_in_a_real_jupyterlab(lab, browser, request):
+def _run_all(d, lab, notebook: str) -> None:
+    """Open ``notebook`` in JupyterLab, run every cell from the Run menu, wait for the last
+    one, and check that every cell ran and none shows an error."""
     from selenium.webdriver.common.by import By
+
+    d.get(f"{lab['base']}/lab/tree/{notebook}?token={lab['token']}")
+    _wait(lambda: _js(d, "return document.querySelectorAll('.jp-CodeCell').length > 5"),
+          90, "the notebook to open")
+    _wait(lambda: "Idle" in _js(d, "return document.body.textContent"), 120,
+          "the kernel to start", d)
+    run_menu = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-MenuBar-item")
+                if e.text.strip() == "Run"][0]
+    run_menu.click()
+    (run_all,) = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-Menu-item")
+                  if e.text.strip().startswith("Run All Cells")]
+    run_all.click()
+    _wait(lambda: any("*" in p or re.search(r"\d", p) for p in _js(d, CELL_STATE)), 60,
+          "the first cell to start", d)
+    # the kernel answers this request only after every queued cell of Run All
+    _kernel_says(lab, "pass", notebook)
+    prompts = _wait(lambda: (p := _js(d, CELL_STATE)) and not any("*" in x for x in p) and p,
+                    60, "the last prompt to update", d)
+    assert all(re.search(r"\d", p) for p in prompts), prompts
+    assert _js(d, ERRORS) == []
+
+
+def test_sliders_of_the_explorer_in_a_real_jupyterlab(lab, browser, request):
     from selenium.webdriver.common.keys import Keys
 
     d = browser
     try:
-        d.get(f"{lab['base']}/lab/tree/{NOTEBOOK}?token={lab['token']}")
-        _wait(lambda: _js(d, "return document.querySelectorAll('.jp-CodeCell').length > 5"),
-              90, "the notebook to open")
-        _wait(lambda: "Idle" in _js(d, "return document.body.textContent"), 120,
-              "the kernel to start", d)
-        run_menu = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-MenuBar-item")
-                    if e.text.strip() == "Run"][0]
-        run_menu.click()
-        (run_all,) = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-Menu-item")
-                      if e.text.strip().startswith("Run All Cells")]
-        run_all.click()
-        _wait(lambda: any("*" in p or re.search(r"\d", p) for p in _js(d, CELL_STATE)), 60,
-              "the first cell to start", d)
-        # the kernel answers this request only after every queued cell of Run All
-        _kernel_says(lab, "pass")
-        prompts = _wait(lambda: (p := _js(d, CELL_STATE)) and not any("*" in x for x in p) and p,
-                        60, "the last prompt to update", d)
-        assert all(re.search(r"\d", p) for p in prompts), prompts
-        assert _js(d, ERRORS) == []
+        _run_all(d, lab, NOTEBOOK)
         before = _wait(lambda: _explorer(d), 30, "the explorer to appear")
         assert "precision" in before["text"], before
         renders0 = int(_kernel_says(lab, "print(ex.renders)"))
@@ -278,6 +293,54 @@ def test_sliders_of_the_explorer_in_a_real_jupyterlab(lab, browser, request):
         assert _js(d, ERRORS) == []
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         d.save_screenshot(str(ARTIFACTS / "explorer_after_moves.png"))  # to look at
+    except BaseException:
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        shot = ARTIFACTS / f"{request.node.name}.png"
+        d.save_screenshot(str(shot))
+        shutil.copy(lab["log"], ARTIFACTS / "lab.log")
+        print(f"screenshot of the failing page: {shot}")
+        raise
+
+
+def test_synthesis_view_in_a_real_jupyterlab(lab, browser, request):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    d = browser
+    try:
+        _run_all(d, lab, SYNTHESIS_NOTEBOOK)
+        before = _wait(lambda: _widget(d, "resized"), 30, "the synthesis view to appear")
+        assert "resized" in before["text"], before
+        renders0 = int(_kernel_says(lab, "print(sv.renders)", SYNTHESIS_NOTEBOOK))
+
+        # p_syn: five key presses down from 1.0; fewer cars are resized
+        _move(d, "p_syn", Keys.ARROW_LEFT, 5)
+        fewer = _wait(lambda: (e := _widget(d, "resized"))["text"] != before["text"]
+                      and e["src"] != before["src"] and e, 60,
+                      "the text and the image to follow p_syn", d)
+        assert fewer["sliders"]["p_syn"] != before["sliders"]["p_syn"]
+        _wait(lambda: f"p_syn = {(e := _widget(d, 'resized'))['sliders']['p_syn']}" in e["text"],
+              60, "the text of the last p_syn value", d)
+        shown = _widget(d, "resized")
+
+        # the resize toggle: a click on "ground"
+        (ground,) = [b for b in d.find_elements(By.CSS_SELECTOR, ".widget-toggle-button")
+                     if b.text.strip() == "ground"]
+        d.execute_script("arguments[0].scrollIntoView({block: 'center'})", ground)
+        ground.click()
+        _wait(lambda: (e := _widget(d, "resized"))["src"] != shown["src"]
+              and "ground)" in e["text"], 60, "the image and text to follow the toggle", d)
+        time.sleep(2)
+        _no_dead_kernel(d)
+
+        said = _kernel_says(lab, "sv.wait(); print(sv.renders, sv.error, "
+                                 "f'{sv.p_syn.value:.2f}', sv.mode.value)", SYNTHESIS_NOTEBOOK)
+        renders, error, p_syn, mode = said.split()
+        assert int(renders) > renders0 and error == "None" and mode == "ground", said
+        assert f"p_syn = {p_syn}" in _widget(d, "resized")["text"], said
+        assert _js(d, ERRORS) == []
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        d.save_screenshot(str(ARTIFACTS / "synthesis_after_moves.png"))
     except BaseException:
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         shot = ARTIFACTS / f"{request.node.name}.png"

@@ -99,3 +99,56 @@ def test_full_width_instance_ids_are_not_merged(rng):
     s1 = _spread(res.points[ins == 70000]) / _spread(pts[ins == 70000])
     s2 = _spread(res.points[ins == 70256]) / _spread(pts[ins == 70256])
     assert not np.isclose(s1, s2)  # two objects, two independent scales
+
+
+def test_scale_ranges_are_respected_and_instances_name_the_resized_objects(rng):
+    pts, lab, ins = _scene()
+    res = synthesize_unknowns(pts, lab, ins, [CAR], rng, p_syn=1.0, shrink=(0.6, 0.7),
+                              grow=(2.0, 2.1))
+    assert np.all(((res.scales >= 0.6) & (res.scales <= 0.7))
+                  | ((res.scales >= 2.0) & (res.scales <= 2.1)))
+    assert len(res.instances) == len(res.scales) == 40
+    assert set(np.unique(ins[res.mask])) == set(res.instances.tolist())
+    for inst, s in zip(res.instances, res.scales, strict=True):
+        m = ins == inst
+        assert _spread(res.points[m]) / _spread(pts[m]) == pytest.approx(s, rel=1e-4)
+
+
+@pytest.mark.parametrize("shrink,grow", [((0.0, 0.5), GROW), ((0.5, 0.4), GROW),
+                                         (SHRINK, (3.0, 1.5))])
+def test_a_bad_scale_range_is_refused(rng, shrink, grow):
+    pts, lab, ins = _scene()
+    with pytest.raises(ConfigError, match="range"):
+        synthesize_unknowns(pts, lab, ins, [CAR], rng, shrink=shrink, grow=grow)
+
+
+def test_resize_objects_ground_mode_keeps_the_lowest_point():
+    from real_mini.training.synthesis import resize_objects
+
+    pts, lab, ins = _scene(n_cars=3)
+    idx = np.flatnonzero(ins >= 70000)
+    group = (ins[idx] - 70000).astype(np.int64)
+    for mode in ("plain", "ground"):
+        out = resize_objects(pts, idx, group, np.array([0.5, 2.0, 3.0]), mode)
+        for k in range(3):
+            m = ins == 70000 + k
+            shift = out[m, 2].min() - pts[m, 2].min()
+            if mode == "ground":
+                assert shift == pytest.approx(0.0, abs=1e-5)
+            else:  # about the mean: shrunk floats, grown sinks
+                assert (shift > 0) == (k == 0)
+        assert np.array_equal(out[~np.isin(np.arange(len(pts)), idx)],
+                              pts[~np.isin(np.arange(len(pts)), idx)])
+
+
+def test_the_toy_resizes_cars_by_the_papers_factors():
+    from real_mini.experiments.course import toy2d
+
+    data = toy2d.make_toy(per_class=50, seed=0)
+    xy, labels, mask = toy2d.resize_objects(data, np.random.default_rng(0), p_syn=1.0)
+    assert np.array_equal(mask, data.labels == 1) and np.all(labels[mask] == UNKNOWN)
+    shift = np.exp((xy - data.xy)[mask])
+    assert np.allclose(shift[:, 0], shift[:, 1], rtol=1e-4)  # one factor per object
+    s = shift[:, 0]
+    assert np.all(((s >= SHRINK[0] - 1e-4) & (s <= SHRINK[1] + 1e-4))
+                  | ((s >= GROW[0] - 1e-4) & (s <= GROW[1] + 1e-4)))

@@ -14,9 +14,9 @@ from real_mini.widgets.explorer import (  # noqa: E402
     COLORINGS,
     Explorer,
     explore,
-    png_bytes,
     threshold_metrics,
 )
+from real_mini.widgets.live import png_bytes  # noqa: E402
 
 
 def _model(split, r: int) -> RealNet:
@@ -133,9 +133,9 @@ def test_threshold_metrics_match_unknown_prf(explorer):
 def test_the_drawing_thread_ends_when_idle_and_comes_back(explorer, monkeypatch):
     import time
 
-    from real_mini.widgets import explorer as explorer_mod
+    from real_mini.widgets import live
 
-    monkeypatch.setattr(explorer_mod, "IDLE_EXIT_S", 0.2)
+    monkeypatch.setattr(live, "IDLE_EXIT_S", 0.2)
     explorer.elevation.value = 40  # the next wait of the drawing thread is a short one
     assert explorer.wait()
     deadline = time.monotonic() + 60
@@ -145,3 +145,42 @@ def test_the_drawing_thread_ends_when_idle_and_comes_back(explorer, monkeypatch)
     n = explorer.renders
     explorer.elevation.value = 45  # a later move starts a new one
     assert explorer.wait() and explorer.renders == n + 1 and explorer._thread is not None
+
+
+@pytest.fixture(scope="module")
+def synthesis(tiny_world):
+    from real_mini.widgets.synthesis import synthesis_view
+
+    return synthesis_view(open_dataset(tiny_world, "train"), get_split("kitti"), width=160,
+                          height=100, point_size=2, backend_name="fallback")
+
+
+def test_synthesis_view_follows_p_syn_ranges_and_mode(synthesis):
+    none = synthesis.set(p_syn=0.0).summary()
+    assert none["resized"] == 0 and none["unknown_points"] == 0
+    image0 = synthesis.image.value
+    every = synthesis.set(p_syn=1.0, shrink=(0.3, 0.35), grow=(2.0, 2.2)).summary()
+    assert every["resized"] == every["candidates"] > 0
+    assert all(0.3 <= s <= 0.35 or 2.0 <= s <= 2.2 for s in every["scales"])
+    assert synthesis.image.value != image0 and "resized" in synthesis.text.value
+    assert every["grown_shift_m"] < 0 < every["shrunk_shift_m"]  # plain: sink and float
+    ground = synthesis.set(mode="ground").summary()
+    assert ground["grown_shift_m"] == pytest.approx(0, abs=1e-4)
+    assert ground["shrunk_shift_m"] == pytest.approx(0, abs=1e-4)
+    assert "ground" in synthesis.text.value
+    with pytest.raises(ValueError, match="unknown controls"):
+        synthesis.set(p_sin=0.5)
+
+
+def test_synthesis_view_draws_on_its_thread_and_shows_failures(synthesis, monkeypatch):
+    n = synthesis.renders
+    synthesis.seed.value = synthesis.seed.value + 1  # an observer, as a slider move
+    assert synthesis.wait() and synthesis.renders == n + 1 and synthesis.error is None
+
+    def broken(*a, **k):
+        raise RuntimeError("no renderer")
+
+    monkeypatch.setattr(synthesis, "render", broken)
+    synthesis.seed.value = synthesis.seed.value + 1
+    assert synthesis.wait()
+    assert "no renderer" in synthesis.error and "could not draw" in synthesis.text.value

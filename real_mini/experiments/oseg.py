@@ -261,6 +261,23 @@ def _metric_cells(r: dict) -> str:
     return " | ".join("–" if c is None else f"{c:.1f}" for c in cells) + " |"
 
 
+def ablation_markdown(result: dict) -> str:
+    """Tab. 2 (M_c, L_cal alone, L_cal + L_syn from the same M_c on the same scans) and
+    plain vs ground-aware synthesis, test and val, from a :func:`run_oseg` result."""
+    world, rows, variants = result["world"], result["table1"], result["variants"]
+    lines = [f"### Tab. 2: ablation of L_cal and L_syn, {world} world", "",
+             "| Row | L_cal | L_syn | " + _METRIC_HEAD, "|---|---|---|" + _METRIC_RULE]
+    for i, (name, a, b) in enumerate((("closed", "✗", "✗"), ("lcal_only", "✓", "✗"),
+                                      ("real", "✓", "✓")), 1):
+        r = rows["closed"] if name == "closed" else variants[name]
+        lines.append(f"| {i} | {a} | {b} | {_metric_cells(r)}")
+    lines += ["", f"### Synthesis: plain rescale (paper) vs ground-aware, {world} world", "",
+              "| Synthesis | " + _METRIC_HEAD, "|---|" + _METRIC_RULE]
+    for name, label in (("real", "plain (paper)"), ("ground", "ground-aware")):
+        lines.append(f"| {label} | {_metric_cells(variants[name])}")
+    return "\n".join(lines) + "\n"
+
+
 def oseg_markdown(result: dict) -> str:
     world, rows, variants = result["world"], result["table1"], result["variants"]
     lines = [f"### Tab. 1: open-set semantic segmentation, {world} world (test split)", "",
@@ -269,17 +286,7 @@ def oseg_markdown(result: dict) -> str:
              "average precision. FPR95 = false-positive rate at 95 % TPR. The closed-set row "
              "has no unknown score (0, as in the paper).", ""]
     if "lcal_only" in variants:
-        lines += [f"### Tab. 2: ablation of L_cal and L_syn, {world} world", "",
-                  "| Row | L_cal | L_syn | " + _METRIC_HEAD, "|---|---|---|" + _METRIC_RULE]
-        for i, (name, a, b) in enumerate((("closed", "✗", "✗"), ("lcal_only", "✓", "✗"),
-                                          ("real", "✓", "✓")), 1):
-            r = rows["closed"] if name == "closed" else variants[name]
-            lines.append(f"| {i} | {a} | {b} | {_metric_cells(r)}")
-        lines += ["", f"### Synthesis: plain rescale (paper) vs ground-aware, {world} world", "",
-                  "| Synthesis | " + _METRIC_HEAD, "|---|" + _METRIC_RULE]
-        for name, label in (("real", "plain (paper)"), ("ground", "ground-aware")):
-            lines.append(f"| {label} | {_metric_cells(variants[name])}")
-        lines.append("")
+        lines += ablation_markdown(result).splitlines() + [""]
     sweep_keys = sorted({k.split("=")[0] for k in variants if "=" in k})
     if sweep_keys:
         lines += [f"### Fig. 6: sweeps, {world} world", "",

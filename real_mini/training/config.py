@@ -69,7 +69,7 @@ class TrainConfig:
     calibrate_il_teacher: bool = True
     # incremental: L_syn also at the step that leaves no novel class unknown (K_rn empty).
     # Off: the synthesized unknowns then stand for no class and cost the new one
-    # (docs/decisions.md, "IL loss"); notebook 4 turns it on to show L_syn in IL
+    # (docs/decisions.md, "IL loss"); notebook 5 turns it on to show L_syn in IL
     syn_at_last_step: bool = False
     # fine-tuning stages (open, incremental) keep the BatchNorm statistics of their init
     freeze_bn: bool = True

@@ -36,6 +36,7 @@ class Synthesis:
     labels: np.ndarray  # (N,) int64 model ids, synthesized points set to UNKNOWN
     mask: np.ndarray  # (N,) bool: P_syn
     scales: np.ndarray  # (k,) factor of each synthesized instance
+    instances: np.ndarray  # (k,) their instance ids, in the order of ``scales``
 
 
 def synthesize_unknowns(
@@ -47,44 +48,66 @@ def synthesize_unknowns(
     p_syn: float = 0.5,
     min_points: int = 20,
     mode: str = "plain",
+    shrink: tuple[float, float] = SHRINK,
+    grow: tuple[float, float] = GROW,
 ) -> Synthesis:
     """Resize random K_syn instances into pseudo-unknown objects.
 
     ``labels`` are model ids and ``syn_classes`` the model ids of K_syn;
     instances with fewer than ``min_points`` points are never picked (too few
-    points to keep an object's shape).
+    points to keep an object's shape). ``shrink`` and ``grow`` are the two
+    ranges of the factor (the paper's by default).
     """
     if mode not in MODES:
         raise ConfigError(f"synthesis mode {mode!r} unknown; use one of {MODES}")
     if not 0.0 <= p_syn <= 1.0:
         raise ConfigError(f"p_syn must be in [0, 1], got {p_syn}")
+    for name, (lo, hi) in (("shrink", shrink), ("grow", grow)):
+        if not 0.0 < lo <= hi:
+            raise ConfigError(f"{name} range must be 0 < low <= high, got ({lo}, {hi})")
     cand = np.flatnonzero(np.isin(labels, syn_classes) & (instance > 0))
-    empty = Synthesis(points, labels, np.zeros(len(labels), bool), np.zeros(0, np.float32))
+    empty = Synthesis(points, labels, np.zeros(len(labels), bool), np.zeros(0, np.float32),
+                      np.zeros(0, np.int64))
     if cand.size == 0:
         return empty
     ids, inv, counts = np.unique(instance[cand], return_inverse=True, return_counts=True)
     picked = (rng.random(ids.size) < p_syn) & (counts >= min_points)
     if not picked.any():
         return empty
-    grow = rng.random(ids.size) < 0.5
-    lo = np.where(grow, GROW[0], SHRINK[0])
-    hi = np.where(grow, GROW[1], SHRINK[1])
+    is_grow = rng.random(ids.size) < 0.5
+    lo = np.where(is_grow, grow[0], shrink[0])
+    hi = np.where(is_grow, grow[1], shrink[1])
     scale = (lo + (hi - lo) * rng.random(ids.size)).astype(np.float32)
 
     sel = picked[inv]
-    idx, inst = cand[sel], inv[sel]
-    xyz = points[idx, :3].astype(np.float64)
-    n = np.bincount(inst, minlength=ids.size)[:, None].clip(min=1)
-    centre = np.stack([np.bincount(inst, xyz[:, d], ids.size) for d in range(3)], 1) / n
-    if mode == "ground":
-        zmin = np.full(ids.size, np.inf)
-        np.minimum.at(zmin, inst, xyz[:, 2])
-        centre[:, 2] = zmin
-    s = scale[inst][:, None]
-    out = points.copy()
-    out[idx, :3] = (centre[inst] + s * (xyz - centre[inst])).astype(np.float32)
+    out = resize_objects(points, cand[sel], inv[sel], scale, mode)
     new_labels = labels.copy()
-    new_labels[idx] = UNKNOWN
+    new_labels[cand[sel]] = UNKNOWN
     mask = np.zeros(len(labels), bool)
-    mask[idx] = True
-    return Synthesis(out, new_labels, mask, scale[picked])
+    mask[cand[sel]] = True
+    return Synthesis(out, new_labels, mask, scale[picked], ids[picked].astype(np.int64))
+
+
+def resize_objects(points: np.ndarray, idx: np.ndarray, group: np.ndarray, scale: np.ndarray,
+                   mode: str = "plain") -> np.ndarray:
+    """Scale each object's points about its centre; returns a copy of ``points``.
+
+    ``idx`` are the points to move, ``group`` (same length) the object of each
+    (0..k-1) and ``scale`` (k,) its factor. ``mode="plain"`` scales about the
+    point mean, ``"ground"`` about the mean footprint at the lowest point, so
+    the object keeps touching the ground.
+    """
+    if mode not in MODES:
+        raise ConfigError(f"synthesis mode {mode!r} unknown; use one of {MODES}")
+    k = len(scale)
+    xyz = points[idx, :3].astype(np.float64)
+    n = np.bincount(group, minlength=k)[:, None].clip(min=1)
+    centre = np.stack([np.bincount(group, xyz[:, d], k) for d in range(3)], 1) / n
+    if mode == "ground":
+        zmin = np.full(k, np.inf)
+        np.minimum.at(zmin, group, xyz[:, 2])
+        centre[:, 2] = zmin
+    s = np.asarray(scale)[group][:, None]
+    out = points.copy()
+    out[idx, :3] = (centre[group] + s * (xyz - centre[group])).astype(np.float32)
+    return out

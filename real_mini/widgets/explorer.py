@@ -10,14 +10,9 @@ live (:func:`real_mini.evaluation.metrics.unknown_prf`).
 Model predictions are computed once per (scan, stage) by
 :class:`PredictionCache`; slider moves only re-colour and re-render.
 
-A person's slider moves arrive as widget messages, on whichever thread the
-kernel handles them (ipykernel 7 uses subshell threads), and a drag sends many
-values. The observers therefore only wake one drawing thread, which renders
-the *latest* state of every control and then looks again: stale values are
-dropped, not queued, and the kernel's message handler never blocks. A failure
-there is shown in the widget's text, never raised into the kernel.
-
-Everything is callable from code, so notebooks run headless under nbval
+Slider moves are drawn by :class:`~real_mini.widgets.live.LiveView`'s
+drawing thread (the latest state only, never blocking the kernel). Everything
+is callable from code, so notebooks run headless under nbval
 (:meth:`Explorer.set` renders synchronously)::
 
     ex = explore(dataset, {"M_c": m_c, "M_o": m_o}, split)
@@ -28,9 +23,7 @@ Everything is callable from code, so notebooks run headless under nbval
 from __future__ import annotations
 
 import html
-import io
 import math
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,10 +37,9 @@ from real_mini.rendering.camera import Camera
 from real_mini.rendering.colors import score_colors
 from real_mini.rendering.renderer import fallback_reason, render_points
 from real_mini.rendering.views import prediction_colors, prediction_legend
+from real_mini.widgets.live import LiveView, png_bytes
 
 COLORINGS = ("ground truth", "closed-set", "open-set", "unknown score")
-#: seconds the drawing thread waits for a new slider value before it ends
-IDLE_EXIT_S = 60.0
 SCORE_CMAP = "viridis"
 
 
@@ -132,15 +124,6 @@ def legend_html(p: Prediction, coloring: str, threshold: float, split: Split) ->
     return " &nbsp; ".join(items)
 
 
-def png_bytes(image: np.ndarray) -> bytes:
-    """Encode an (H, W, 3) uint8 image as PNG."""
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image)).save(buf, format="PNG")
-    return buf.getvalue()
-
-
 def object_centre(p: Prediction, xyz: np.ndarray) -> tuple[float, float, float]:
     """Centre of the novel points of the scan (the sensor when there are none)."""
     mask = p.gt == UNKNOWN
@@ -150,8 +133,10 @@ def object_centre(p: Prediction, xyz: np.ndarray) -> tuple[float, float, float]:
     return (float(c[0]), float(c[1]), float(c[2]))
 
 
-class Explorer:
+class Explorer(LiveView):
     """The widget box; :meth:`set` and the ``on_*`` observers drive it from code."""
+
+    CONTROLS = ("scan", "stage", "coloring", "threshold", "azimuth", "elevation", "distance")
 
     def __init__(
         self, dataset: LidarDataset, models: dict[str, RealNet], split: Split,
@@ -162,18 +147,11 @@ class Explorer:
 
         if not models:
             raise ValueError("Explorer needs at least one model, e.g. {'M_c': model}")
+        super().__init__()
         self.dataset, self.split = dataset, split
         self.width, self.height, self.point_size = width, height, point_size
         self.backend_name = backend_name  # None: the process-wide renderer (Open3D if it works)
         self.cache = PredictionCache(dataset, models, split, device)
-        self.renders = 0
-        self.error: str | None = None  # the last failure of a drawing-thread render
-        self._busy = False  # set() changes several controls: observers wait for it
-        self._draw_lock = threading.RLock()  # one refresh at a time, from any thread
-        self._wake = threading.Condition()
-        self._dirty = False
-        self._drawing = False
-        self._thread: threading.Thread | None = None
         stage = list(models)[-1]
         self.scan = w.Dropdown(options=[(n, i) for i, n in enumerate(dataset.names())], value=0,
                                description="scan")
@@ -226,55 +204,6 @@ class Explorer:
         return render_points(xyz, rgb, self.camera(), self.width, self.height, self.point_size,
                              backend_name=self.backend_name)
 
-    # -------------------------------------------------------------- callbacks
-    def on_change(self, change: dict | None = None) -> None:
-        """Observer of every control: ask the drawing thread for a new frame."""
-        if self._busy:
-            return
-        with self._wake:
-            self._dirty = True
-            if self._thread is None or not self._thread.is_alive():
-                self._thread = threading.Thread(target=self._draw_loop, daemon=True,
-                                                name="real-mini explorer")
-                self._thread.start()
-            self._wake.notify()
-
-    def _draw_loop(self) -> None:
-        while True:
-            with self._wake:
-                while not self._dirty:
-                    self._drawing = False
-                    self._wake.notify_all()  # wake wait()
-                    # idle for a while: end, so a replaced explorer can be freed
-                    if not self._wake.wait(timeout=IDLE_EXIT_S) and not self._dirty:
-                        self._thread = None
-                        return
-                self._dirty, self._drawing = False, True
-            try:
-                self._draw_or_say()
-            finally:
-                with self._wake:
-                    self._drawing = False
-
-    def _draw_or_say(self) -> None:
-        """One frame; a failure becomes the widget's text (a dead kernel loses the session)."""
-        with self._draw_lock:
-            try:
-                self.refresh()
-                self.error = None
-            except Exception as exc:
-                self.error = f"{type(exc).__name__}: {exc}"
-                try:
-                    self.text.value = (f"<span style='color:#b00020'><b>could not draw this "
-                                       f"view</b>: {html.escape(self.error)}</span>")
-                except Exception:  # the widget itself is gone (its comm closed)
-                    pass
-
-    def wait(self, timeout: float = 60.0) -> bool:
-        """Block until the drawing thread has shown the latest state (True) or time ran out."""
-        with self._wake:
-            return self._wake.wait_for(lambda: not self._dirty and not self._drawing, timeout)
-
     def refresh(self) -> None:
         """Re-colour, re-render and update the text for the current controls."""
         with self._draw_lock:
@@ -296,21 +225,6 @@ class Explorer:
             self.text.value = text
             self.renders += 1
 
-    def set(self, **values) -> Explorer:
-        """Set several controls at once (one re-render): ``set(threshold=0.4, azimuth=90)``."""
-        names = ("scan", "stage", "coloring", "threshold", "azimuth", "elevation", "distance")
-        bad = sorted(set(values) - set(names))
-        if bad:
-            raise ValueError(f"unknown controls {bad}; use {', '.join(names)}")
-        self._busy = True
-        try:
-            for k, v in values.items():
-                getattr(self, k).value = v
-        finally:
-            self._busy = False
-            self.refresh()  # also when a value was refused: what did change is drawn
-        return self
-
     def snapshot(self):
         """The current view as a matplotlib figure with title and class legend (static)."""
         from real_mini.rendering.figures import panels
@@ -324,11 +238,6 @@ class Explorer:
             return panels([self.render()], [title], colorbar=bar)
         legend = prediction_legend([labels], self.split)
         return panels([self.render()], [title], legend=legend, panel_width=8.0)
-
-    def _ipython_display_(self) -> None:
-        from IPython.display import display
-
-        display(self.widget)
 
 
 def explore(

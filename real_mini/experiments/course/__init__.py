@@ -4,9 +4,9 @@ Notebooks call these so that no cell carries more than a few lines of logic.
 Every figure uses one image size (:data:`RENDER_SIZE`), so the process-wide
 Open3D renderer is never resampled.
 
-One module per notebook (``scenes``, ``closed``, ``redundancy``, ``incremental``,
-``loop``) and what they share (``common``); notebooks use them as
-``from real_mini.experiments import course as C``.
+One module per notebook (``scenes``, ``closed``, ``redundancy`` with its 2-D toy
+``toy2d``, ``synthesis``, ``incremental``, ``loop``) and what they share
+(``common``); notebooks use them as ``from real_mini.experiments import course as C``.
 """
 
 from real_mini.data.dataset import most_novel_scan
@@ -50,8 +50,15 @@ from real_mini.experiments.course.loop import (
     loop_strip,
     object_table,
 )
-from real_mini.experiments.course.redundancy import describe_logits, fit_logits, synthesis_figure
+from real_mini.experiments.course.redundancy import describe_logits, fit_logits
 from real_mini.experiments.course.scenes import render_views, scan_summary, side_by_side
+from real_mini.experiments.course.synthesis import (
+    closeup_figure,
+    closeup_object,
+    object_report,
+    synthesis_figure,
+    synthesize,
+)
 
 __all__ = [
     "CHECKPOINTS",
@@ -64,6 +71,8 @@ __all__ = [
     "WORK",
     "box_edges",
     "closed_predictions_figure",
+    "closeup_figure",
+    "closeup_object",
     "committed_results",
     "confidence_gap",
     "course_model",
@@ -79,6 +88,7 @@ __all__ = [
     "model_card",
     "most_novel_scan",
     "novel_confusion",
+    "object_report",
     "object_table",
     "pseudo_label_figure",
     "pseudo_label_sweep",
@@ -88,6 +98,7 @@ __all__ = [
     "shipped",
     "side_by_side",
     "synthesis_figure",
+    "synthesize",
     "synthetic_unknown_auroc",
     "tiny_world",
     "train_live",
