@@ -147,16 +147,19 @@ def _js(driver, script: str):
     return driver.execute_script(script)
 
 
+# every query looks at the notebook on screen only: a notebook opened before stays in its
+# (hidden) tab
+SHOWN = "document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden)')"
 CELL_STATE = """
-const cells = [...document.querySelectorAll('.jp-Notebook .jp-CodeCell')];
+const cells = [...__SHOWN__.querySelectorAll('.jp-Notebook .jp-CodeCell')];
 return cells.map(c => (c.querySelector('.jp-InputPrompt') || {}).textContent || '');
 """
 ERRORS = """
-return [...document.querySelectorAll('.jp-OutputArea-output')]
+return [...__SHOWN__.querySelectorAll('.jp-OutputArea-output')]
   .map(e => e.textContent).filter(t => /Traceback|\\w+Error: /.test(t));
 """
 WIDGET = """
-const box = [...document.querySelectorAll('.widget-vbox')].find(
+const box = [...__SHOWN__.querySelectorAll('.widget-vbox')].find(
   b => b.querySelector('.widget-image') && b.querySelector('.widget-slider'));
 if (!box) return null;
 const html = [...box.querySelectorAll('.widget-html-content')].map(e => e.textContent);
@@ -168,6 +171,7 @@ for (const s of box.querySelectorAll('.widget-slider')) {
 return {text: html.find(t => t.includes(arguments[0])) || '', sliders: sliders,
         src: box.querySelector('.widget-image').src};
 """
+CELL_STATE, ERRORS, WIDGET = (q.replace("__SHOWN__", SHOWN) for q in (CELL_STATE, ERRORS, WIDGET))
 
 
 def _widget(driver, marker: str) -> dict | None:
@@ -199,7 +203,7 @@ def _kernel_says(lab, code: str, notebook: str = NOTEBOOK) -> str:
     client.load_connection_file()
     client.start_channels()
     try:
-        client.wait_for_ready(timeout=30)
+        client.wait_for_ready(timeout=300)  # a loaded machine imports torch slowly
         out: list[str] = []
         reply = client.execute_interactive(
             code, timeout=900, output_hook=lambda m: out.append(m["content"].get("text", "")))
@@ -215,6 +219,8 @@ def _move(driver, label: str, key: str, presses: int) -> None:
     handle = _handle(driver, label)
     driver.execute_script("arguments[0].scrollIntoView({block: 'center'})", handle)
     ActionChains(driver).click(handle).perform()
+    # a handle at the end of its track is half outside it, and the click may miss it
+    driver.execute_script("arguments[0].focus()", handle)
     for _ in range(presses):
         ActionChains(driver).send_keys(key).perform()
         time.sleep(0.15)
@@ -226,18 +232,28 @@ def _run_all(d, lab, notebook: str) -> None:
     from selenium.webdriver.common.by import By
 
     d.get(f"{lab['base']}/lab/tree/{notebook}?token={lab['token']}")
-    _wait(lambda: _js(d, "return document.querySelectorAll('.jp-CodeCell').length > 5"),
+    _wait(lambda: _js(d, f"const p = {SHOWN}; return !!p && p.querySelectorAll('.jp-CodeCell')"
+                         f".length > 5 && p.textContent.includes('{int(notebook[:2])}. ')"),
           90, "the notebook to open")
     _wait(lambda: "Idle" in _js(d, "return document.body.textContent"), 120,
           "the kernel to start", d)
-    run_menu = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-MenuBar-item")
-                if e.text.strip() == "Run"][0]
-    run_menu.click()
-    (run_all,) = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-Menu-item")
-                  if e.text.strip().startswith("Run All Cells")]
-    run_all.click()
-    _wait(lambda: any("*" in p or re.search(r"\d", p) for p in _js(d, CELL_STATE)), 60,
-          "the first cell to start", d)
+    def started() -> bool:
+        return any("*" in p or re.search(r"\d", p) for p in _js(d, CELL_STATE))
+
+    # a Run All chosen while the kernel is still connecting does nothing: choose it again
+    for attempt in range(3):
+        run_menu = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-MenuBar-item")
+                    if e.text.strip() == "Run"][0]
+        run_menu.click()
+        (run_all,) = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-Menu-item")
+                      if e.text.strip().startswith("Run All Cells")]
+        run_all.click()
+        try:
+            _wait(started, 30, "the first cell to start", d)
+            break
+        except AssertionError:
+            if attempt == 2:
+                raise
     # the kernel answers this request only after every queued cell of Run All
     _kernel_says(lab, "pass", notebook)
     prompts = _wait(lambda: (p := _js(d, CELL_STATE)) and not any("*" in x for x in p) and p,
@@ -342,6 +358,13 @@ def test_synthesis_view_in_a_real_jupyterlab(lab, browser, request):
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         d.save_screenshot(str(ARTIFACTS / "synthesis_after_moves.png"))
     except BaseException:
+        print("widget on the page:", _widget(d, ""))
+        try:
+            print("in the kernel:", _kernel_says(
+                lab, "print(sv.error, sv.renders, sv.p_syn.value, sv.mode.value)",
+                SYNTHESIS_NOTEBOOK))
+        except Exception as exc:  # the kernel is gone: that is the failure
+            print("kernel did not answer:", exc)
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         shot = ARTIFACTS / f"{request.node.name}.png"
         d.save_screenshot(str(shot))

@@ -372,3 +372,40 @@ def test_an_interrupted_request_never_leaves_a_stale_frame(o3d_ready: None, monk
         assert srv.started == 2  # the child that was out of step was replaced
     finally:
         srv.stop()
+
+
+def test_range_image_shows_the_nearest_point_of_each_pixel_and_counts_sharing() -> None:
+    from real_mini.rendering.range_image import pixel_stats, range_image
+
+    geometry = {"height": 8, "width": 16, "fov_up": 10.0, "fov_down": -10.0}
+    # three points on one ray (one pixel), at 5, 10 and 20 m, and one elsewhere
+    xyz = np.array([[5, 0, 0], [10, 0, 0], [20, 0, 0], [0, 7, 0]], np.float32)
+    rgb = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255], [9, 9, 9]], np.uint8)
+    image = range_image(xyz, rgb, geometry)
+    assert image.shape == (8, 16, 3)
+    colours = {tuple(int(v) for v in c) for c in image.reshape(-1, 3)}
+    assert (255, 0, 0) in colours and (0, 255, 0) not in colours and (0, 0, 255) not in colours
+    assert (9, 9, 9) in colours and (255, 255, 255) in colours  # other point; empty pixels
+    s = pixel_stats(xyz, geometry)
+    assert s["max_points_per_pixel"] == 3 and s["points_per_pixel"] == pytest.approx(2.0)
+    assert s["hidden_share"] == pytest.approx(0.5) and s["width"] == 16
+    assert pixel_stats(xyz, geometry, width=64)["width"] == 64
+
+
+def test_object_callouts_box_the_projected_objects_and_name_the_largest() -> None:
+    from real_mini.rendering.views import object_callouts
+
+    cam = Camera.orbit(180, 20, 20, center=(0.0, 0.0, 0.0))
+    r = np.random.default_rng(0)
+    big = r.normal(0, 0.5, (200, 3))
+    small = r.normal(0, 0.1, (20, 3)) + [0.0, 3.0, 0.0]
+    behind = r.normal(0, 0.1, (10, 3)) + [-200.0, 0.0, 0.0]  # behind the camera: no box
+    xyz = np.concatenate([big, small, behind]).astype(np.float32)
+    idx = np.arange(len(xyz))
+    boxes = object_callouts(xyz, {"cone": [idx[200:220], idx[:200], idx[220:]]}, cam, 320, 200)
+    assert [t for t, _ in boxes] == ["cone", ""]  # the text on the largest object only
+    (c0, r0, c1, r1) = boxes[0][1]
+    uv, _ = cam.project(xyz[:200], 320, 200)
+    assert c0 <= uv[:, 0].min() and uv[:, 0].max() <= c1 and r0 <= uv[:, 1].min()
+    fig = panels([np.zeros((200, 320, 3), np.uint8)] * 2, ["a", "b"], callouts=boxes)
+    assert sum(len(ax.patches) for ax in fig.axes) == 4  # two boxes on each panel

@@ -184,3 +184,40 @@ def test_synthesis_view_draws_on_its_thread_and_shows_failures(synthesis, monkey
     synthesis.seed.value = synthesis.seed.value + 1
     assert synthesis.wait()
     assert "no renderer" in synthesis.error and "could not draw" in synthesis.text.value
+
+
+def test_range_view_follows_width_channel_and_crop(tiny_world):
+    from real_mini.data.worlds import get_world
+    from real_mini.widgets.range_view import range_view
+
+    rv = range_view(open_dataset(tiny_world, "test"), get_world("kitti").geometry)
+    narrow = rv.stats()
+    image0 = rv.image.value
+    rv.set(width=2048)
+    assert rv.stats()["points_per_pixel"] < narrow["points_per_pixel"]
+    assert rv.image.value != image0 and "2048" in rv.text.value
+    image1 = rv.image.value
+    rv.set(channel="range", crop=(0.4, 0.6))
+    assert rv.image.value != image1
+    n = rv.renders
+    rv.channel.value = "remission"  # an observer, as a person's change
+    assert rv.wait() and rv.renders == n + 1 and rv.error is None
+
+
+def test_discovery_view_follows_threshold_eps_and_min_points(tiny_world):
+    from real_mini.widgets.discovery import discovery_view
+
+    split = get_split("kitti")
+    dv = discovery_view(open_dataset(tiny_world, "test"), _model(split, 3), split, step=1,
+                        threshold=0.0)
+    everything = dv.summary()
+    assert everything["flagged"] == len(dv.dataset[0]) and everything["objects"] >= 1
+    image0 = dv.image.value
+    high = dv.set(threshold=float(np.quantile(dv.score(), 0.9))).summary()
+    assert high["flagged"] < everything["flagged"] and dv.image.value != image0
+    assert f"{high['objects']} objects" in dv.text.value
+    strict = dv.set(min_points=60).summary()
+    assert strict["objects"] <= high["objects"]
+    n = dv.renders
+    dv.eps.value = 2.0  # an observer, as a slider move
+    assert dv.wait() and dv.renders == n + 1 and dv.error is None

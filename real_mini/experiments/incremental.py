@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -34,7 +35,7 @@ from real_mini.evaluation.evaluate import (
 from real_mini.experiments.oseg import PROTOCOLS, train_or_reuse
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
-from real_mini.rendering.views import focus_camera, prediction_panels
+from real_mini.rendering.views import focus_camera, object_callouts, prediction_panels
 from real_mini.training.trainer import TrainConfig
 
 METHOD_NAMES = {"closed": "Closed-set", "upper": "Upper bound", "finetune": "Finetune",
@@ -163,8 +164,15 @@ def render_strip(result: dict, oseg: dict, split: Split, test, path: Path,
         labels.append(predict_open(out["pred"], out["score"], th))
         titles.append(title)
     cam = focus_camera(scan.xyz, model_labels(scan, split, "eval") == UNKNOWN, distance=30.0)
+    # a box around every novel object in view: barriers and cones are a few dozen points
+    objects = {}
+    for k, name in enumerate(split.novel):
+        m = gt == 1 + split.num_old + k
+        objects[name] = [np.flatnonzero(m & (scan.instance == i))
+                         for i in np.unique(scan.instance[m]) if i > 0]
+    callouts = object_callouts(scan.xyz, objects, cam, 720, 480)
     fig = prediction_panels(scan.xyz, labels, titles, split, camera=cam, width=720,
-                            height=480)
+                            height=480, callouts=callouts)
     return save_png(fig, path)
 
 

@@ -38,17 +38,20 @@ def panels(
     ncols: int | None = None,
     panel_width: float = 6.0,
     dpi: int = 100,
+    callouts: Sequence[tuple[str, tuple[float, float, float, float]]] | None = None,
 ) -> Figure:
     """Images side by side with titles, a class legend and/or a colour bar below.
 
     ``legend`` is a list of (name, rgb 0..255); ``colorbar`` a dict with
     ``cmap``, ``vmin``, ``vmax`` and optional ``label``. ``ncols`` defaults to
     all images in one row (up to 4). ``panel_width`` is inches per panel.
+    ``callouts`` are (text, (col0, row0, col1, row1)) boxes in image pixels, drawn on
+    every panel (the text on the first one only), so small objects can be found.
     """
     from matplotlib import colormaps
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
-    from matplotlib.patches import Patch
+    from matplotlib.patches import Patch, Rectangle
 
     images = [np.asarray(im) for im in images]
     if not images:
@@ -78,6 +81,16 @@ def panels(
         ax = fig.add_subplot(gs[i // ncols, i % ncols])
         ax.imshow(im)  # default antialiasing keeps 2-px points visible when shrunk
         ax.set_axis_off()
+        for text, (c0, r0, c1, r1) in callouts or ():
+            ax.add_patch(Rectangle((c0, r0), c1 - c0, r1 - r0, fill=False, edgecolor="black",
+                                   linewidth=1.0, linestyle=(0, (3, 2))))
+            if i == 0 and text:
+                right = c0 > 0.75 * im.shape[1]  # keep the text inside the image
+                ax.annotate(text, (c1 if right else c0, r0), xytext=(0, 3),
+                            textcoords="offset points", fontsize=8, va="bottom",
+                            ha="right" if right else "left",
+                            bbox={"boxstyle": "square,pad=0.1", "fc": "white", "ec": "none",
+                                  "alpha": 0.8})
         if title:
             ax.set_title(title, fontsize=12)
     if legend:

@@ -108,3 +108,26 @@ def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, dict]]]) -> Figure:
     fig.suptitle("sweeps around the paper's defaults (one seed per point)", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
     return fig
+
+
+def discoveries_birdseye(ax, xyz: np.ndarray, flagged: np.ndarray, objects: Sequence,
+                         labelled: Sequence[bool]) -> None:
+    """The open-world loop's discovery from above on ``ax``: the scan in grey, flagged
+    points pink, each discovered object's box (green: the annotator labels it, orange:
+    not) with its number. ``objects`` are :class:`~real_mini.evaluation.discovery.UnknownObject`."""
+    from matplotlib.patches import Rectangle
+
+    ax.scatter(xyz[:, 0], xyz[:, 1], s=0.2, c="0.75", rasterized=True)
+    ax.scatter(xyz[flagged, 0], xyz[flagged, 1], s=1.0, c="#ff3d63")
+    for k, (o, ok) in enumerate(zip(objects, labelled, strict=True)):
+        ax.add_patch(Rectangle(tuple(o.box_min[:2]), *o.size[:2], fill=False, lw=1.5,
+                               ec="green" if ok else "darkorange"))
+        ax.annotate(str(k), tuple(o.box_max[:2]), fontsize=9)
+    lo = np.min([o.box_min[:2] for o in objects] + [np.full(2, -15.0)], axis=0) - 3.0
+    hi = np.max([o.box_max[:2] for o in objects] + [np.full(2, 15.0)], axis=0) + 3.0
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)", fontsize=8)
+    ax.set_ylabel("y (m)", fontsize=8)
+    ax.tick_params(labelsize=7)

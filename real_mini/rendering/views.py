@@ -87,15 +87,41 @@ def focus_camera(xyz: np.ndarray, mask: np.ndarray, distance: float = 24.0,
                                                               float(c[2])))
 
 
+def object_callouts(xyz: np.ndarray, objects: dict[str, list[np.ndarray]], camera: Camera,
+                    width: int, height: int, pad: float = 6.0) -> list:
+    """Boxes around objects in a render: ``objects`` maps a text to point-index arrays (one
+    per object); each visible object gets its projected bounding box (``pad`` pixels wider),
+    the text on the largest object of each entry only. For ``panels(callouts=...)``."""
+    boxes = []
+    for text, groups in objects.items():
+        placed = []
+        for idx in groups:
+            uv, depth = camera.project(xyz[idx], width, height)
+            ok = (depth > 0) & np.isfinite(uv).all(1)
+            if not ok.any():
+                continue
+            (c0, r0), (c1, r1) = uv[ok].min(0) - pad, uv[ok].max(0) + pad
+            if c1 < 0 or r1 < 0 or c0 > width or r0 > height:
+                continue
+            placed.append((len(idx), (max(c0, 0.0), max(r0, 0.0), min(c1, width - 1.0),
+                                      min(r1, height - 1.0))))
+        placed.sort(key=lambda t: -t[0])
+        boxes += [(text if k == 0 else "", box) for k, (_, box) in enumerate(placed)]
+    return boxes
+
+
 def prediction_panels(
     xyz: np.ndarray, label_sets: list[np.ndarray], titles: list[str], split: Split,
     camera: Camera | None = None, width: int = 960, height: int = 600, point_size: float = 3.0,
+    callouts: list | None = None,
 ):
-    """One rendered panel per label set (e.g. GT, closed-set, open-set) with a class legend."""
+    """One rendered panel per label set (e.g. GT, closed-set, open-set) with a class legend;
+    ``callouts`` as :func:`object_callouts` returns them, for the same camera and size."""
     cam = camera if camera is not None else focus_camera(xyz, label_sets[0] == UNKNOWN)
     images = [render_points(xyz, prediction_colors(lab, split), cam, width, height, point_size)
               for lab in label_sets]
-    return panels(images, titles, legend=prediction_legend(label_sets, split))
+    return panels(images, titles, legend=prediction_legend(label_sets, split),
+                  callouts=callouts)
 
 
 def prediction_legend(label_sets: list[np.ndarray], split: Split) -> list:

@@ -12,6 +12,7 @@ from real_mini.evaluation.evaluate import predict_scan
 from real_mini.experiments.course.common import RENDER_SIZE
 from real_mini.model.network import RealNet
 from real_mini.rendering.figures import panels
+from real_mini.rendering.plots import discoveries_birdseye
 from real_mini.rendering.renderer import render_points
 from real_mini.rendering.views import (
     focus_camera,
@@ -55,8 +56,6 @@ def discovery_figure(scan: Scan, objects: list, open_pred: np.ndarray, split: Sp
     right: bird's-eye view with every box, green when the annotator labels it
     as the class of this ``step``, orange when it is something else.
     """
-    from matplotlib.patches import Rectangle
-
     gt = model_labels(scan, split, "eval")
     edges = np.concatenate([box_edges(o.box_min, o.box_max) for o in objects]) if objects \
         else np.zeros((0, 3))
@@ -77,25 +76,10 @@ def discovery_figure(scan: Scan, objects: list, open_pred: np.ndarray, split: Sp
     ax = fig.axes[2]
     ax.clear()
     new = model_labels(scan, split, "incremental", step=step)
-    ax.scatter(scan.xyz[:, 0], scan.xyz[:, 1], s=0.2, c="0.75", rasterized=True)
-    flagged = open_pred == UNKNOWN
-    ax.scatter(scan.xyz[flagged, 0], scan.xyz[flagged, 1], s=1.0, c="#ff3d63")
-    for k, o in enumerate(objects):
-        lab = new[o.indices]
-        ok = (lab != IGNORE).mean() >= 0.5
-        ax.add_patch(Rectangle(tuple(o.box_min[:2]), *o.size[:2], fill=False, lw=1.5,
-                               ec="green" if ok else "darkorange"))
-        ax.annotate(str(k), tuple(o.box_max[:2]), fontsize=9)
-    lo = np.min([o.box_min[:2] for o in objects] + [np.full(2, -15.0)], axis=0) - 3.0
-    hi = np.max([o.box_max[:2] for o in objects] + [np.full(2, 15.0)], axis=0) + 3.0
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal")
+    discoveries_birdseye(ax, scan.xyz, open_pred == UNKNOWN, objects,
+                         [(new[o.indices] != IGNORE).mean() >= 0.5 for o in objects])
     ax.set_title("bird's-eye view (pink: flagged points); box green = labelled by the\n"
                  "annotator this step, orange = not", fontsize=9)
-    ax.set_xlabel("x (m)", fontsize=8)
-    ax.set_ylabel("y (m)", fontsize=8)
-    ax.tick_params(labelsize=7)
     box = ax.get_position()  # leave room for the tick labels above the legend
     ax.set_position([box.x0 + 0.1 * box.width, box.y0 + 0.12 * box.height,
                      0.85 * box.width, 0.85 * box.height])
