@@ -6,7 +6,8 @@ Each notebook of ``notebooks/`` is executed in that folder (so live runs already
 ``notebooks/_work`` are reused; after the test suite's nbval pass nothing trains
 again) and exported to one self-contained HTML page (figures embedded as data
 URIs); links between notebooks point to the pages; ``index.html`` is the start
-page. The build fails, naming the notebook and cell, when a cell raises, and
+page. Formulas are typeset by a MathJax copied into the site (from the
+``jupyter-server-mathjax`` package), so the pages need no network either. The build fails, naming the notebook and cell, when a cell raises, and
 ``check_site`` verifies every page: no error output, each notebook's figures
 present, every link between pages resolving.
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import shutil
 import sys
 from pathlib import Path
 
@@ -24,12 +26,31 @@ from nbconvert import HTMLExporter
 from nbconvert.preprocessors import CellExecutionError, ExecutePreprocessor
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+MATHJAX = "mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full,Safe,local/real-mini"
+#: the package ships MathJax's STIX web fonts only: use them, never the TeX ones
+LOCAL_CONFIG = """MathJax.Hub.Config({"HTML-CSS": {availableFonts: [], webFont: "STIX-Web",
+  imageFont: null}, CommonHTML: {}});
+MathJax.Ajax.loadComplete("[MathJax]/config/local/real-mini.js");
+"""
+
+
+def copy_mathjax(out: Path) -> None:
+    """MathJax 2 into ``out/mathjax``, with a local config that picks its STIX fonts."""
+    import jupyter_server_mathjax
+
+    src = Path(jupyter_server_mathjax.__file__).parent / "static"
+    dest = out / "mathjax"
+    shutil.rmtree(dest, ignore_errors=True)
+    shutil.copytree(src, dest)
+    (dest / "config" / "local").mkdir(exist_ok=True)
+    (dest / "config" / "local" / "real-mini.js").write_text(LOCAL_CONFIG)
 
 
 def build(out: Path, timeout: int = 1200) -> dict[str, int]:
     """Execute and export every notebook; returns {page: figures drawn} (also manifest.json)."""
     out.mkdir(parents=True, exist_ok=True)
-    exporter = HTMLExporter(template_name="lab")
+    copy_mathjax(out)
+    exporter = HTMLExporter(template_name="lab", mathjax_url=MATHJAX)
     figures = {}
     for path in sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")):
         nb = nbformat.read(path, as_version=4)
@@ -62,7 +83,7 @@ def check_site(out: Path) -> list[str]:
     if not manifest.is_file():
         return [f"{manifest}: missing; build the site first"]
     figures = json.loads(manifest.read_text())
-    problems = []
+    problems = [] if (out / MATHJAX.split("?")[0]).is_file() else ["mathjax/: missing"]
     for path in sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")):
         name = f"{path.stem}.html"
         page = out / name
@@ -75,6 +96,8 @@ def check_site(out: Path) -> list[str]:
                             f"{figures[name]} figures")
         if "jp-OutputArea-output" in html and "Traceback (most recent call last)" in html:
             problems.append(f"{name}: shows a traceback")
+        if MATHJAX not in html or "cdnjs" in html:
+            problems.append(f"{name}: does not typeset with the site's own MathJax")
         for target in re.findall(r'href="(\d\d_\w+\.html)"', html):
             if not (out / target).is_file():
                 problems.append(f"{name}: links to the missing page {target}")
