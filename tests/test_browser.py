@@ -8,9 +8,11 @@ notebooks with widgets in headless Chromium (Debian's chromium and chromium-driv
 through Selenium) and runs every cell from the Run menu. In notebook 3 it moves the
 explorer's λ_th and azimuth sliders with the keyboard and drags the distance slider with
 the mouse; in notebook 4 it moves the synthesis view's p_syn slider and clicks its resize
-toggle. It checks that the kernel is alive with the widget in its memory, that the image and
-the text beside it follow every move, and that no cell shows an error. Screenshots of a
-failing run are kept in ``test-artifacts/browser/`` (and of each widget after the moves of
+toggle; in notebook 1 it picks another width in the range-image viewer's dropdown; in
+notebook 6 it moves the discovery playground's eps slider. It checks that the kernel is
+alive with the widget in its memory, that the image and the text beside it follow every
+move, and that no cell shows an error. Screenshots of a failing run are kept in
+``test-artifacts/browser/`` (and of the explorer and the synthesis view after the moves of
 a passing one).
 
 It skips only where no Chromium can be installed; under CI (``CI`` set) a missing browser
@@ -36,6 +38,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOK = "03_redundancy_classifiers.ipynb"  # the explorer
 SYNTHESIS_NOTEBOOK = "04_unknown_synthesis.ipynb"  # the synthesis view
+RANGE_NOTEBOOK = "01_lidar_scenes.ipynb"  # the range-image viewer
+LOOP_NOTEBOOK = "06_open_world_loop.ipynb"  # the discovery playground
 ARTIFACTS = REPO / "test-artifacts" / "browser"
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
@@ -61,10 +65,12 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    """A JupyterLab server on loopback over a folder holding copies of notebooks 3 and 4."""
+    """A JupyterLab server on loopback over a folder holding copies of the notebooks with
+    widgets (they find the repository's samples and checkpoints through the package)."""
     _need_browser()
     root = tmp_path_factory.mktemp("lab")
-    for name in (NOTEBOOK, SYNTHESIS_NOTEBOOK):  # copies: autosave stays out of the repo
+    for name in (NOTEBOOK, SYNTHESIS_NOTEBOOK, RANGE_NOTEBOOK, LOOP_NOTEBOOK):
+        # copies: autosave stays out of the repo
         shutil.copy(REPO / "notebooks" / name, root / name)
     runtime, settings = root / ".runtime", root / ".settings"
     notify = settings / "@jupyterlab" / "apputils-extension"
@@ -370,4 +376,56 @@ def test_synthesis_view_in_a_real_jupyterlab(lab, browser, request):
         d.save_screenshot(str(shot))
         shutil.copy(lab["log"], ARTIFACTS / "lab.log")
         print(f"screenshot of the failing page: {shot}")
+        raise
+
+
+def _fail_with_screenshot(d, lab, request) -> None:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    shot = ARTIFACTS / f"{request.node.name}.png"
+    d.save_screenshot(str(shot))
+    shutil.copy(lab["log"], ARTIFACTS / "lab.log")
+    print(f"screenshot of the failing page: {shot}")
+
+
+def test_range_image_viewer_in_a_real_jupyterlab(lab, browser, request):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    d = browser
+    try:
+        _run_all(d, lab, RANGE_NOTEBOOK)
+        before = _wait(lambda: _widget(d, "pixels for"), 30, "the range-image viewer")
+        (columns,) = [b for b in d.find_elements(By.CSS_SELECTOR, ".widget-dropdown")
+                      if b.text.strip().startswith("columns")]
+        d.execute_script("arguments[0].scrollIntoView({block: 'center'})", columns)
+        Select(columns.find_element(By.TAG_NAME, "select")).select_by_visible_text("2048")
+        _wait(lambda: (e := _widget(d, "pixels for"))["text"] != before["text"]
+              and "2048" in e["text"] and e["src"] != before["src"], 60,
+              "the text and the image to follow the width", d)
+        said = _kernel_says(lab, "rv.wait(); print(rv.width.value, rv.error)", RANGE_NOTEBOOK)
+        assert said.split() == ["2048", "None"], said
+        assert _js(d, ERRORS) == []
+    except BaseException:
+        _fail_with_screenshot(d, lab, request)
+        raise
+
+
+def test_discovery_playground_in_a_real_jupyterlab(lab, browser, request):
+    from selenium.webdriver.common.keys import Keys
+
+    d = browser
+    try:
+        _run_all(d, lab, LOOP_NOTEBOOK)
+        before = _wait(lambda: _widget(d, "flagged points"), 30, "the discovery playground")
+        _move(d, "eps (m)", Keys.ARROW_RIGHT, 8)
+        after = _wait(lambda: (e := _widget(d, "flagged points"))["src"] != before["src"]
+                      and e, 60, "the picture to follow eps", d)
+        assert after["sliders"]["eps (m)"] != before["sliders"]["eps (m)"]
+        said = _kernel_says(lab, "dv.wait(); print(f'{dv.eps.value:.1f}', dv.error)",
+                            LOOP_NOTEBOOK)
+        eps, error = said.split()
+        assert error == "None" and eps == after["sliders"]["eps (m)"][:len(eps)], said
+        assert _js(d, ERRORS) == []
+    except BaseException:
+        _fail_with_screenshot(d, lab, request)
         raise

@@ -36,7 +36,7 @@ class RangeImageView(LiveView):
         self.width = w.Dropdown(options=list(WIDTHS), value=int(geometry["width"]),
                                 description="columns")
         self.crop = w.FloatRangeSlider(value=(0.0, 1.0), min=0.0, max=1.0, step=0.05,
-                                       description="columns", continuous_update=False)
+                                       description="window", continuous_update=False)
         self.image = w.Image(format="png")
         self.text = w.HTML()
         for name in self.CONTROLS:
