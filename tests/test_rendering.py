@@ -409,3 +409,14 @@ def test_object_callouts_box_the_projected_objects_and_name_the_largest() -> Non
     assert c0 <= uv[:, 0].min() and uv[:, 0].max() <= c1 and r0 <= uv[:, 1].min()
     fig = panels([np.zeros((200, 320, 3), np.uint8)] * 2, ["a", "b"], callouts=boxes)
     assert sum(len(ax.patches) for ax in fig.axes) == 4  # two boxes on each panel
+
+
+def test_panel_legends_put_one_legend_under_each_panel() -> None:
+    img = np.zeros((20, 30, 3), np.uint8)
+    fig = panels([img, img], ["a", "b"],
+                 panel_legends=[[("car", (100, 150, 245))], [("car", (255, 158, 0))]])
+    legends = [ax.get_legend() for ax in fig.axes]
+    assert all(lg is not None for lg in legends)
+    assert [lg.get_texts()[0].get_text() for lg in legends] == ["car", "car"]
+    with pytest.raises(ValueError, match="one legend per panel"):
+        panels([img, img], panel_legends=[[("car", (1, 2, 3))]])

@@ -40,7 +40,8 @@ def foundation_figures(out: str | Path = "renders", seed: int = 0) -> list[Path]
            render_scan(nus, NUSCENES, "label", Camera.birdseye(nus.xyz), point_size=3)]
     fig = panels(bev, ["KITTI-like world, HDL-64E-like sensor",
                        "nuScenes-like world, HDL-32E-like sensor"],
-                 legend=class_legend(SEMANTIC_KITTI, [kitti]) + class_legend(NUSCENES, [nus]))
+                 panel_legends=[class_legend(SEMANTIC_KITTI, [kitti]),
+                                class_legend(NUSCENES, [nus])])
     written.append(save_png(fig, out / "worlds_birdseye.png"))
 
     cams = [("chase view", chase), ("bird's-eye view", Camera.birdseye(kitti.xyz)),

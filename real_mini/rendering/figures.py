@@ -39,6 +39,7 @@ def panels(
     panel_width: float = 6.0,
     dpi: int = 100,
     callouts: Sequence[tuple[str, tuple[float, float, float, float]]] | None = None,
+    panel_legends: Sequence[Legend] | None = None,
 ) -> Figure:
     """Images side by side with titles, a class legend and/or a colour bar below.
 
@@ -47,6 +48,8 @@ def panels(
     all images in one row (up to 4). ``panel_width`` is inches per panel.
     ``callouts`` are (text, (col0, row0, col1, row1)) boxes in image pixels, drawn on
     every panel (the text on the first one only), so small objects can be found.
+    ``panel_legends`` (one row of panels only) puts one legend under each panel instead,
+    for panels whose colours mean different things (e.g. two data sets' palettes).
     """
     from matplotlib import colormaps
     from matplotlib.cm import ScalarMappable
@@ -62,6 +65,8 @@ def panels(
     n = len(images)
     ncols = max(1, min(ncols or min(n, 4), n))
     nrows = math.ceil(n / ncols)
+    if panel_legends is not None and (len(panel_legends) != n or nrows != 1 or legend):
+        raise ValueError("panel_legends needs one legend per panel, one row, no legend")
     aspect = max(im.shape[0] / im.shape[1] for im in images)
     title_in = 0.35 if any(titles) else 0.05
     leg_cols = 1
@@ -69,6 +74,9 @@ def panels(
         max_cols = 4 * ncols
         leg_cols = math.ceil(len(legend) / math.ceil(len(legend) / max_cols))
     leg_h = (0.3 * math.ceil(len(legend) / leg_cols) + 0.15) if legend else 0.0
+    per_panel_cols = 3
+    if panel_legends:
+        leg_h = 0.3 * max(math.ceil(len(lg) / per_panel_cols) for lg in panel_legends) + 0.15
     cb_h = 0.85 if colorbar else 0.0
     fig_w = panel_width * ncols
     fig_h = nrows * (panel_width * aspect + title_in) + title_in + leg_h + cb_h + 0.05
@@ -93,6 +101,12 @@ def panels(
                                   "alpha": 0.8})
         if title:
             ax.set_title(title, fontsize=12)
+    for ax, lg in zip(fig.axes, panel_legends or (), strict=False):
+        handles = [Patch(facecolor=np.asarray(rgb, dtype=float) / 255.0, edgecolor="0.3",
+                         label=name) for name, rgb in lg]
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+                  ncol=per_panel_cols, frameon=False, fontsize=10, handlelength=1.2,
+                  columnspacing=1.2)
     if legend:
         handles = [Patch(facecolor=np.asarray(rgb, dtype=float) / 255.0, edgecolor="0.3",
                          label=name) for name, rgb in legend]
