@@ -105,7 +105,8 @@ def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, dict]]]) -> Figure:
                 ax.set_xlabel(param)
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
-    fig.suptitle("sweeps around the paper's defaults (one seed per point)", fontsize=10)
+    fig.suptitle("sweeps around the protocol's recipe: one parameter changed at a time, "
+                 "one seed per point", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
     return fig
 
