@@ -54,10 +54,10 @@ class Protocol:
     # weight of the Lovász-softmax term in every stage: fine-tuning M_c without the loss
     # it learned with undid its small classes (docs/decisions.md, "Lovász in fine-tuning")
     lovasz: float = 0.0
-    # λ_syn of Eq. 8 per world, where it differs from the paper's 1: picked on val as the
-    # highest val AUROC whose val mIoU_old stays within 1 point of M_c's
-    # (docs/decisions.md, "λ_syn per world")
-    lambda_syn: dict[str, float] = field(default_factory=dict)
+    # M_o's recipe per world where it differs from the paper's (TrainConfig fields: λ_syn,
+    # p_syn, synthesis): picked on val as the highest val AUROC whose val mIoU_old stays
+    # within 1 point of M_c's (docs/decisions.md, "OSeg recipe per world")
+    recipe: dict[str, dict] = field(default_factory=dict)
     batch_size: int = 1
     seed: int = 0
 
@@ -73,7 +73,9 @@ PROTOCOLS = {
     # "IL schedule", "Lovász in the fine-tuning stages"); the train scans do not depend on
     # the val / test counts, so the trained models do not either
     "full": Protocol({"train": 60, "val": 40, "test": 48}, 32, 4, 32, sweeps=SWEEPS,
-                     il_epochs=16, lovasz=1.0, lambda_syn={"kitti": 3.0}),
+                     il_epochs=16, lovasz=1.0,
+                     recipe={"kitti": {"lambda_syn": 3.0},
+                             "nuscenes": {"synthesis": "ground", "p_syn": 0.8}}),
 }
 
 
@@ -139,20 +141,23 @@ def run_oseg(
     t0 = time.time()
     upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs), force)
     timings["train upper"] = time.time() - t0
-    # the recipe of M_o, and the centre of every sweep
-    centre = {**DEFAULTS, "num_redundant": num_redundant_for(split),
-              "lambda_syn": proto.lambda_syn.get(world, DEFAULTS["lambda_syn"])}
+    # the recipe of M_o, and the centre of every sweep and ablation
+    centre = {**DEFAULTS, "num_redundant": num_redundant_for(split), "synthesis": "plain",
+              **proto.recipe.get(world, {})}
     sweeps = proto.sweeps if world == "kitti" else {}
-    open_runs: dict[str, dict] = {"real": dict(centre)}
-    if proto.ablations:  # L_cal alone has no L_syn, so no λ_syn
-        open_runs["lcal_only"] = {**centre, "synthesis": "none",
-                                  "lambda_syn": DEFAULTS["lambda_syn"]}
-        open_runs["ground"] = {**centre, "synthesis": "ground"}
+    variants_of: dict[str, dict] = {}
+    if proto.ablations:  # L_cal alone synthesizes nothing: no λ_syn, no p_syn
+        variants_of["lcal_only"] = {**centre, "synthesis": "none",
+                                    "lambda_syn": DEFAULTS["lambda_syn"], "p_syn": None}
+        for mode in ("plain", "ground"):
+            variants_of[mode] = {**centre, "synthesis": mode}
     for param, values in sweeps.items():
         for v in values:
-            if v != centre[param]:  # the centre is the "real" run itself
-                open_runs[f"{param}={v:g}"] = {
-                    **centre, param: int(v) if param == "num_redundant" else v}
+            variants_of[f"{param}={v:g}"] = {
+                **centre, param: int(v) if param == "num_redundant" else v}
+    # a variant equal to the recipe is the "real" run itself
+    open_runs = {"real": centre} | {k: v for k, v in variants_of.items() if v != centre}
+    aliases = [k for k, v in variants_of.items() if v == centre]
     t0 = time.time()
     open_ckpts = {}
     for name, kw in tqdm(open_runs.items(), desc=f"{world} OSeg runs", leave=False):
@@ -178,8 +183,8 @@ def run_oseg(
                 variants[name] = row
             if name == "real":
                 rows[method], collected[method] = row, c
-    for param in sweeps:
-        variants[f"{param}={centre[param]:g}"] = variants["real"]
+    for name in aliases:
+        variants[name] = variants["real"]
     timings["evaluate"] = time.time() - t0
 
     result = {"world": world, "mode": mode, "data": str(root), "table1": rows,
@@ -273,8 +278,9 @@ def ablation_markdown(result: dict) -> str:
         lines.append(f"| {i} | {a} | {b} | {_metric_cells(r)}")
     lines += ["", f"### Synthesis: plain rescale (paper) vs ground-aware, {world} world", "",
               "| Synthesis | " + _METRIC_HEAD, "|---|" + _METRIC_RULE]
-    for name, label in (("real", "plain (paper)"), ("ground", "ground-aware")):
-        lines.append(f"| {label} | {_metric_cells(variants[name])}")
+    for name, label in (("plain", "plain (paper)"), ("ground", "ground-aware")):
+        # results written before the "plain" variant existed: plain was the recipe
+        lines.append(f"| {label} | {_metric_cells(variants.get(name, variants['real']))}")
     return "\n".join(lines) + "\n"
 
 
