@@ -77,6 +77,11 @@ def lab(tmp_path_factory):
     notify.mkdir(parents=True)
     (notify / "notification.jupyterlab-settings").write_text(
         json.dumps({"checkForUpdates": False, "fetchNews": "false"}))
+    # every cell stays in the page: with windowing, the prompts of cells scrolled out of
+    # view are not updated, and the test reads them
+    tracker = settings / "@jupyterlab" / "notebook-extension"
+    tracker.mkdir(parents=True)
+    (tracker / "tracker.jupyterlab-settings").write_text(json.dumps({"windowingMode": "none"}))
     port, token = _free_port(), secrets.token_hex(16)
     env = dict(os.environ, JUPYTER_RUNTIME_DIR=str(runtime),
                JUPYTERLAB_SETTINGS_DIR=str(settings), PYTHONUNBUFFERED="1")

@@ -221,3 +221,31 @@ def test_discovery_view_follows_threshold_eps_and_min_points(tiny_world):
     n = dv.renders
     dv.eps.value = 2.0  # an observer, as a slider move
     assert dv.wait() and dv.renders == n + 1 and dv.error is None
+
+
+def test_compare_view_links_threshold_point_and_plots(tiny_world):
+    from real_mini.widgets.compare import compare_view
+
+    split = get_split("kitti")
+    m_i = _model(split, 3)
+    m_i.promote(1)
+    models = {"M_c": _model(split, 0), "M_o": _model(split, 3), "M_i": m_i}
+    cv = compare_view(open_dataset(tiny_world, "test"), models, split,
+                      thresholds={"M_c": 0.5, "M_o": 0.5, "M_i": 0.5}, width=160, height=100)
+    probs = cv.point_probabilities()
+    assert set(probs) == set(models)
+    assert all(0.0 <= v <= 1.0 for d in probs.values() for v in d.values())
+    assert "other-vehicle" in split.model_classes  # M_i's promoted class has a name
+    image_o, plots = cv.images["M_o"].value, cv.plots.value
+    cv.set(model="M_o", threshold=0.0)  # M_o flags every point
+    assert cv.thresholds["M_o"] == 0.0 and cv.metrics("M_o")["shares"] == {"unknown": 1.0}
+    assert cv.images["M_o"].value != image_o and cv.plots.value != plots
+    cv.set(model="M_c")  # the slider now shows M_c's λ_th, M_o keeps its own
+    assert cv.threshold.value == 0.5 and cv.thresholds["M_o"] == 0.0
+    before = cv.chosen_point()
+    cv.set(point=cv.point.max)
+    assert cv.chosen_point() != before or cv.point.max == 0
+    n = cv.renders
+    cv.threshold.value = 0.9  # an observer, as a person's slider move
+    assert cv.wait() and cv.renders == n + 1 and cv.error is None
+    assert cv.thresholds["M_c"] == 0.9

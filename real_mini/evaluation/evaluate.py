@@ -49,6 +49,17 @@ def predict_scan(
     return {"pred": pred.cpu().numpy(), "score": score.float().cpu().numpy()}
 
 
+@torch.no_grad()
+def class_probabilities(model: RealNet, scan: Scan, device: str = "cpu") -> np.ndarray:
+    """(N, 1 + C + n) softmax per point in model-id order: Eq. 2 / 3 for a model with RCs
+    (column 0 the unknown), the closed-set softmax for M_c (column 0 then 0)."""
+    out, _, _ = model.forward_scan(scan.points, device)
+    if model.config.num_redundant > 0:
+        return torch.softmax(model.logits_open(out), 1).float().cpu().numpy()
+    p = torch.softmax(model.logits_closed(out), 1).float().cpu().numpy()
+    return np.concatenate([np.zeros((len(p), 1), np.float32), p], 1)
+
+
 def predict_open(pred_closed: np.ndarray, score: np.ndarray, threshold: float) -> np.ndarray:
     """Eq. 10: the closed-set class unless the unknown score reaches λ_th, then 0."""
     return np.where(score >= threshold, UNKNOWN, pred_closed)
