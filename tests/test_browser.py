@@ -273,6 +273,14 @@ def _run_all(d, lab, notebook: str) -> None:
     assert _js(d, ERRORS) == []
 
 
+def _fail_with_screenshot(d, lab, request) -> None:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    shot = ARTIFACTS / f"{request.node.name}.png"
+    d.save_screenshot(str(shot))
+    shutil.copy(lab["log"], ARTIFACTS / "lab.log")
+    print(f"screenshot of the failing page: {shot}")
+
+
 def test_sliders_of_the_explorer_in_a_real_jupyterlab(lab, browser, request):
     from selenium.webdriver.common.keys import Keys
 
@@ -321,11 +329,7 @@ def test_sliders_of_the_explorer_in_a_real_jupyterlab(lab, browser, request):
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         d.save_screenshot(str(ARTIFACTS / "explorer_after_moves.png"))  # to look at
     except BaseException:
-        ARTIFACTS.mkdir(parents=True, exist_ok=True)
-        shot = ARTIFACTS / f"{request.node.name}.png"
-        d.save_screenshot(str(shot))
-        shutil.copy(lab["log"], ARTIFACTS / "lab.log")
-        print(f"screenshot of the failing page: {shot}")
+        _fail_with_screenshot(d, lab, request)
         raise
 
 
@@ -376,20 +380,8 @@ def test_synthesis_view_in_a_real_jupyterlab(lab, browser, request):
                 SYNTHESIS_NOTEBOOK))
         except Exception as exc:  # the kernel is gone: that is the failure
             print("kernel did not answer:", exc)
-        ARTIFACTS.mkdir(parents=True, exist_ok=True)
-        shot = ARTIFACTS / f"{request.node.name}.png"
-        d.save_screenshot(str(shot))
-        shutil.copy(lab["log"], ARTIFACTS / "lab.log")
-        print(f"screenshot of the failing page: {shot}")
+        _fail_with_screenshot(d, lab, request)
         raise
-
-
-def _fail_with_screenshot(d, lab, request) -> None:
-    ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    shot = ARTIFACTS / f"{request.node.name}.png"
-    d.save_screenshot(str(shot))
-    shutil.copy(lab["log"], ARTIFACTS / "lab.log")
-    print(f"screenshot of the failing page: {shot}")
 
 
 def test_range_image_viewer_in_a_real_jupyterlab(lab, browser, request):

@@ -35,9 +35,9 @@ from real_mini.evaluation.metrics import unknown_prf
 from real_mini.model.network import RealNet
 from real_mini.rendering.camera import Camera
 from real_mini.rendering.colors import score_colors
-from real_mini.rendering.renderer import fallback_reason, render_points
+from real_mini.rendering.renderer import render_points
 from real_mini.rendering.views import prediction_colors, prediction_legend
-from real_mini.widgets.live import LiveView, png_bytes
+from real_mini.widgets.live import LiveView, fallback_note, png_bytes, swatches_html
 
 COLORINGS = ("ground truth", "closed-set", "open-set", "unknown score")
 SCORE_CMAP = "viridis"
@@ -113,15 +113,9 @@ def legend_html(p: Prediction, coloring: str, threshold: float, split: Split) ->
     if labels is None:
         return (f"<b>unknown score</b> ({p.method}), colour map {SCORE_CMAP}: "
                 "0 = dark purple … 1 = yellow")
-    items = []
-    for i in np.unique(labels):
-        if i == IGNORE:
-            continue
-        r, g, b = (int(c) for c in prediction_colors(np.array([i]), split, dim=0.0)[0])
-        name = html.escape(split.model_classes[int(i)])
-        items.append(f"<span style='white-space:nowrap'><span style='display:inline-block;"
-                     f"width:12px;height:12px;background:rgb({r},{g},{b})'></span> {name}</span>")
-    return " &nbsp; ".join(items)
+    shown = [int(i) for i in np.unique(labels) if i != IGNORE]
+    rgb = prediction_colors(np.array(shown, dtype=np.int64), split, dim=0.0)
+    return swatches_html([(split.model_classes[i], c) for i, c in zip(shown, rgb, strict=True)])
 
 
 def object_centre(p: Prediction, xyz: np.ndarray) -> tuple[float, float, float]:
@@ -215,10 +209,7 @@ class Explorer(LiveView):
                 f"<b>{html.escape(self.stage.value)}</b> ({p.method} score) · λ_th = "
                 f"{self.threshold.value:.2f} · unknown precision {m['precision']:.3f} · recall "
                 f"{m['recall']:.3f} · IoU {m['iou']:.3f} · {n_unknown} novel points in this scan")
-            if self.backend_name is None and fallback_reason():
-                text += (f"<br><span style='color:#b00020'>Open3D could not render "
-                         f"({html.escape(fallback_reason())}); showing the numpy fallback"
-                         f"</span>")
+            text += fallback_note(self.backend_name)
             self.legend.value = legend_html(p, self.coloring.value, self.threshold.value,
                                             self.split)
             self.image.value = image

@@ -27,6 +27,24 @@ import numpy as np
 IDLE_EXIT_S = 60.0
 
 
+def swatches_html(legend: list) -> str:
+    """(name, rgb) pairs as inline colour swatches with their names."""
+    return " &nbsp; ".join(
+        f"<span style='white-space:nowrap'><span style='display:inline-block;width:12px;"
+        f"height:12px;background:rgb({int(r)},{int(g)},{int(b)})'></span> "
+        f"{html.escape(str(name))}</span>" for name, (r, g, b) in legend)
+
+
+def fallback_note(backend_name: str | None) -> str:
+    """A red line when the process-wide renderer fell back from Open3D (else empty)."""
+    from real_mini.rendering.renderer import fallback_reason
+
+    if backend_name is not None or not fallback_reason():
+        return ""
+    return (f"<br><span style='color:#b00020'>Open3D could not render "
+            f"({html.escape(fallback_reason())}); showing the numpy fallback</span>")
+
+
 def png_bytes(image: np.ndarray) -> bytes:
     """Encode an (H, W, 3) uint8 image as PNG."""
     from PIL import Image

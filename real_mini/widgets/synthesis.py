@@ -24,10 +24,10 @@ import numpy as np
 from real_mini.data.dataset import LidarDataset, model_labels
 from real_mini.data.taxonomy import Split
 from real_mini.rendering.camera import Camera
-from real_mini.rendering.renderer import fallback_reason, render_points
+from real_mini.rendering.renderer import render_points
 from real_mini.rendering.views import prediction_colors, prediction_legend
 from real_mini.training.synthesis import GROW, MODES, SHRINK, Synthesis, synthesize_unknowns
-from real_mini.widgets.live import LiveView, png_bytes
+from real_mini.widgets.live import LiveView, fallback_note, png_bytes, swatches_html
 
 #: the trainer's ``min_points``: smaller objects are never resized
 MIN_POINTS = 20
@@ -150,15 +150,8 @@ class SynthesisView(LiveView):
                     f"point moved {s['grown_shift_m']:+.2f} m (grown, on average), "
                     f"{s['shrunk_shift_m']:+.2f} m (shrunk): &lt; 0 sunk into the ground, "
                     f"&gt; 0 floating")
-            if self.backend_name is None and fallback_reason():
-                text += (f"<br><span style='color:#b00020'>Open3D could not render "
-                         f"({html.escape(fallback_reason())}); showing the numpy fallback"
-                         f"</span>")
-            legend = prediction_legend([res.labels], self.split)
-            self.legend.value = " &nbsp; ".join(
-                f"<span style='white-space:nowrap'><span style='display:inline-block;width:12px;"
-                f"height:12px;background:rgb{tuple(rgb)}'></span> {html.escape(n)}</span>"
-                for n, rgb in legend)
+            text += fallback_note(self.backend_name)
+            self.legend.value = swatches_html(prediction_legend([res.labels], self.split))
             self.image.value = image
             self.text.value = text
             self.renders += 1
