@@ -112,6 +112,16 @@ def _reproduce(a: argparse.Namespace) -> None:
     print(summary)
 
 
+def _real(a: argparse.Namespace) -> None:
+    from real_mini.experiments.real import run_real
+
+    result = run_real(a.data, a.out, world_closed=a.world_closed or None, device=a.device,
+                      force=a.force, curve=not a.no_curve)
+    print(Path(a.out, "real.md").read_text())
+    print(f"(tables in {Path(a.out, 'real.md')}, every number in {Path(a.out, 'real.json')}; "
+          f"{sum(result['timings_s'].values())} s)")
+
+
 def _ship(a: argparse.Namespace) -> None:
     from real_mini.experiments.ship import ship_results
 
@@ -190,7 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--data", required=True, help="world or data set root")
     t.add_argument("--out", required=True, help="run folder for checkpoints")
     t.add_argument("--world", choices=worlds, help="class split (default kitti)")
-    t.add_argument("--init", help="checkpoint to start from (M_c for open, M_o for incremental)")
+    t.add_argument("--init", help="checkpoint to start from (M_c for open, M_o for incremental; "
+                   "for closed a closed-set model to fine-tune, e.g. a world's M_c on real scans)")
     t.add_argument("--config", help="JSON file of TrainConfig fields; flags override it")
     t.add_argument("--epochs", type=int)
     t.add_argument("--lr", type=float)
@@ -256,7 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("ship", help="copy the models of a `reproduce` folder into the "
                        "course's checkpoints (half precision, with check metrics)")
-    s.add_argument("--results", required=True, help="a `real-mini reproduce` output folder")
+    s.add_argument("--results", required=True,
+                   help="a `real-mini reproduce` (or `real-mini real`) output folder")
     s.add_argument("--out", default="data_samples/checkpoints")
     s.add_argument("--force", action="store_true", help="replace models already shipped there")
     s.set_defaults(func=_ship)
@@ -275,6 +287,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also ship M_c, M_o, the upper bound and the REAL IL models of each "
                    "world here (half precision) with their check metrics")
     q.set_defaults(func=_reproduce)
+
+    r = sub.add_parser("real", help="REAL on a real SemanticKITTI root: Tab. 1 on its val "
+                       "split, the zero-shot transfer of a world's M_c, world pretraining vs "
+                       "from scratch over the number of real scans")
+    r.add_argument("--data", required=True, help="a SemanticKITTI root (sequences/, optionally "
+                   "a realmini_index.json naming the splits)")
+    r.add_argument("--out", default="results/real", help="output folder (runs, tables, renders)")
+    r.add_argument("--world-closed", dest="world_closed",
+                   default="data_samples/checkpoints/kitti_closed.pt",
+                   help="M_c of the KITTI world: M_c starts from it, and its zero-shot transfer "
+                   "is measured ('' for neither: M_c from scratch)")
+    r.add_argument("--no-curve", dest="no_curve", action="store_true",
+                   help="skip the learning curve over the number of real scans (8 trainings)")
+    r.add_argument("--device", default="cpu")
+    r.add_argument("--force", action="store_true", help="retrain runs whose inputs changed")
+    r.set_defaults(func=_real)
 
     b = sub.add_parser("bench", help="measure speed and memory against the budgets")
     b.add_argument("--out", default="benchmarks/results", help="folder for bench.json / .md")

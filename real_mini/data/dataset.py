@@ -113,6 +113,18 @@ class LidarDataset:
     def names(self) -> list[str]:
         return [n for n, _ in self.entries]
 
+    def subset(self, names: list[str]) -> LidarDataset:
+        """The scans ``names`` of this split, in that order."""
+        entries = dict(self.entries)
+        missing = [n for n in names if n not in entries]
+        if missing:
+            raise ConfigError(f"{self.root}: scans {missing[:3]} are not in this split "
+                              f"(it holds {', '.join(self.names()[:3])}, ...)")
+        if not names:
+            raise ConfigError(f"{self.root}: an empty list of scans")
+        return LidarDataset(self.root, self.format, [(n, entries[n]) for n in names],
+                            self.taxonomy, self.cache)
+
     def fingerprint(self) -> str:
         """A digest of which scans this split holds and of their files' sizes.
 

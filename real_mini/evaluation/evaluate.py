@@ -189,16 +189,13 @@ def table1_markdown(results: dict[str, dict[str, dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def il_metrics(
-    model: RealNet, data: LidarDataset, split: Split, step: int, device: str = "cpu",
+def closed_confusion(
+    model: RealNet, data: LidarDataset, split: Split, step: int = 0, device: str = "cpu",
     max_scans: int | None = None,
-) -> dict:
-    """Closed-set IL metrics after ``step`` novel classes are known (Eq. 14, Tab. 3-5).
-
-    Points of the novel classes not learned yet are left out (they can only be
-    'unknown', which the closed-set prediction does not have). A model that
-    never learned a novel class (M_c) scores 0 IoU on it, as in the paper.
-    """
+) -> np.ndarray:
+    """(K, K) confusion of the closed-set prediction (Eq. 9 / 14) after ``step`` novel classes
+    are known, K = 1 + C + step. Points of the novel classes not learned yet are left out (they
+    can only be 'unknown', which the closed-set prediction does not have)."""
     k = 1 + split.num_old + step
     conf = np.zeros((k, k), dtype=np.int64)
     n = len(data) if max_scans is None else min(max_scans, len(data))
@@ -209,6 +206,19 @@ def il_metrics(
         pred = model.predict_closed(out).cpu().numpy()
         pred = np.where(pred >= k, UNKNOWN, pred)  # a class not scored yet is a miss
         conf += confusion_matrix(np.where(target == UNKNOWN, IGNORE, target), pred, k)
+    return conf
+
+
+def il_metrics(
+    model: RealNet, data: LidarDataset, split: Split, step: int, device: str = "cpu",
+    max_scans: int | None = None,
+) -> dict:
+    """Closed-set IL metrics after ``step`` novel classes are known (Eq. 14, Tab. 3-5).
+
+    A model that never learned a novel class (M_c) scores 0 IoU on it, as in the paper.
+    """
+    conf = closed_confusion(model, data, split, step, device, max_scans)
+    k = len(conf)
     old = list(range(1, 1 + split.num_old))
     novel = list(range(1 + split.num_old, k))
     iou = iou_per_class(conf)

@@ -58,6 +58,8 @@ class Protocol:
     # p_syn, synthesis): picked on val as the highest val AUROC whose val mIoU_old stays
     # within 1 point of M_c's (docs/decisions.md, "OSeg recipe per world")
     recipe: dict[str, dict] = field(default_factory=dict)
+    # the upper bound of Tab. 1: left out where the train scans hold no novel point
+    upper: bool = True
     batch_size: int = 1
     seed: int = 0
 
@@ -115,12 +117,17 @@ def num_redundant_for(split: Split) -> int:
 
 def run_oseg(
     world: str, out: str | Path, mode: str = "quick", data: str | None = None,
-    device: str = "cpu", force: bool = False, log=print,
+    device: str = "cpu", force: bool = False, log=print, protocol: Protocol | None = None,
+    closed_init: str | None = None,
 ) -> dict:
-    """All OSeg experiments of one world; returns every number and writes tables/figures."""
-    if mode not in PROTOCOLS:
+    """All OSeg experiments of one world; returns every number and writes tables/figures.
+
+    ``protocol`` replaces the one ``mode`` names (``mode`` then only labels the result);
+    ``closed_init`` warm-starts M_c from a closed-set checkpoint (world pretraining).
+    """
+    if protocol is None and mode not in PROTOCOLS:
         raise ConfigError(f"mode {mode!r} unknown; use quick or full")
-    proto = PROTOCOLS[mode]
+    proto = protocol or PROTOCOLS[mode]
     out = Path(out)
     split = get_split(world)
     timings: dict[str, float] = {}
@@ -136,11 +143,14 @@ def run_oseg(
                            device=device, lovasz=proto.lovasz, **kw)
 
     t0 = time.time()
-    closed = train_or_reuse(cfg("closed", "closed", proto.closed_epochs), force)
+    closed = train_or_reuse(cfg("closed", "closed", proto.closed_epochs, init=closed_init),
+                            force)
     timings["train closed"] = time.time() - t0
-    t0 = time.time()
-    upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs), force)
-    timings["train upper"] = time.time() - t0
+    upper = None
+    if proto.upper:
+        t0 = time.time()
+        upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs), force)
+        timings["train upper"] = time.time() - t0
     # the recipe of M_o, and the centre of every sweep and ablation
     centre = {**DEFAULTS, "num_redundant": num_redundant_for(split), "synthesis": "plain",
               **proto.recipe.get(world, {})}
@@ -149,8 +159,8 @@ def run_oseg(
     if proto.ablations:  # L_cal alone synthesizes nothing: no λ_syn, no p_syn
         variants_of["lcal_only"] = {**centre, "synthesis": "none",
                                     "lambda_syn": DEFAULTS["lambda_syn"], "p_syn": None}
-        for mode in ("plain", "ground"):
-            variants_of[mode] = {**centre, "synthesis": mode}
+        for synthesis in ("plain", "ground"):
+            variants_of[synthesis] = {**centre, "synthesis": synthesis}
     for param, values in sweeps.items():
         for v in values:
             variants_of[f"{param}={v:g}"] = {
@@ -170,6 +180,8 @@ def run_oseg(
     val, test = open_dataset(root, "val"), open_dataset(root, "test")
     rows, collected = {}, {}
     for kind, path in (("closed", closed), ("upper", upper)):
+        if path is None:
+            continue
         model, _ = load_checkpoint(path, split=split, stage=kind)
         for method in names_for(kind):
             rows[method], collected[method] = evaluate_method(model, val, test, split, method,
@@ -188,7 +200,7 @@ def run_oseg(
     timings["evaluate"] = time.time() - t0
 
     result = {"world": world, "mode": mode, "data": str(root), "table1": rows,
-              "checkpoints": {"closed": str(closed), "upper": str(upper),
+              "checkpoints": {"closed": str(closed), **({"upper": str(upper)} if upper else {}),
                               **{f"open-{k}": str(v) for k, v in open_ckpts.items()}},
               "variants": variants}
     t0 = time.time()
@@ -211,11 +223,11 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
     world, rows, ck = result["world"], result["table1"], result["checkpoints"]
     split = get_split(world)
     test = open_dataset(result["data"], "test")
-    paths = {"closed": ck["closed"], "open": ck["open-real"], "upper": ck["upper"]}
+    paths = {"closed": ck["closed"], "open": ck["open-real"], "upper": ck.get("upper")}
     m_c, _ = load_checkpoint(ck["closed"], split=split)
     m_o, _ = load_checkpoint(ck["open-real"], split=split)
     # the baselines and REAL, then the upper bound as the reference curve
-    scored = sorted((m for m, s in SCORES.items() if s.has_score),
+    scored = sorted((m for m, s in SCORES.items() if s.has_score and paths[s.model]),
                     key=lambda m: SCORES[m].model == "upper")
     if collected is None:
         collected = {}

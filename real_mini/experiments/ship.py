@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from real_mini.data.dataset import open_dataset
-from real_mini.data.formats import atomic_path, write_json_atomic
+from real_mini.data.formats import atomic_path, write_bytes_atomic, write_json_atomic
 from real_mini.data.generate import generate_world
 from real_mini.data.taxonomy import get_split
 from real_mini.errors import ConfigError
@@ -98,9 +98,42 @@ def ship(checkpoints: dict[str, str], world: str, dest: str | Path, seed: int = 
     return dest
 
 
+#: shipped beside models trained on real SemanticKITTI scans
+REAL_LICENCE = """# Models trained on real SemanticKITTI scans
+
+`semantickitti_mini_closed.pt` (M_c) and `semantickitti_mini_open.pt` (M_o) were trained by
+`real-mini real` on the 40 train scans of `shared/real_scans/semantickitti_mini`
+(SemanticKITTI, Behley et al., ICCV 2019; KITTI odometry, Geiger et al., CVPR 2012).
+As works derived from those data they are shared under the data's licence:
+CC BY-NC-SA 4.0 (labels) and CC BY-NC-SA 3.0 (scans): non-commercial use, with
+attribution, under the same licence.
+"""
+
+
+def ship_real(results: str | Path, dest: str | Path, force: bool = False) -> list[Path]:
+    """Copy M_c and M_o of a ``real-mini real`` folder into ``dest`` (half precision), with
+    the licence of the real data they learned from."""
+    result = json.loads((Path(results) / "real.json").read_text())
+    ck = result["oseg"]["checkpoints"]
+    dest = Path(dest)
+    targets = {dest / "semantickitti_mini_closed.pt": ck["closed"],
+               dest / "semantickitti_mini_open.pt": ck["open-real"]}
+    there = [t.name for t in targets if t.exists()]
+    if there and not force:
+        raise ConfigError(f"{dest} already holds {', '.join(there)}; pass --force to replace them")
+    for target, source in targets.items():
+        save_half(source, target)
+    write_bytes_atomic(dest / "semantickitti_mini_LICENCE.md", REAL_LICENCE.encode())
+    return list(targets)
+
+
 def ship_results(results: str | Path, dest: str | Path, force: bool = False) -> list[str]:
-    """Ship the models of every world of a ``real-mini reproduce`` folder; returns the worlds."""
+    """Ship the models of every world of a ``real-mini reproduce`` folder, or those of a
+    ``real-mini real`` folder; returns what was shipped (worlds, or ``semantickitti_mini``)."""
     results = Path(results)
+    if (results / "real.json").is_file():
+        ship_real(results, dest, force)
+        return ["semantickitti_mini"]
     worlds = sorted(p.stem.removeprefix("oseg_") for p in results.glob("oseg_*.json"))
     if not worlds:
         raise ConfigError(f"{results}: no oseg_<world>.json; run `real-mini reproduce` first")

@@ -111,6 +111,33 @@ def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, dict]]]) -> Figure:
     return fig
 
 
+def learning_curve_plot(points: Sequence[Mapping]) -> Figure:
+    """Val mIoU_old against the number of real train scans, one line per init (from scratch,
+    from a synthetic world's M_c); every point trained with the same number of steps."""
+    fig = _figure(5.2, 3.4)
+    ax = fig.subplots()
+    styles = {"scratch": ("o-", "tab:blue", "from scratch"),
+              "world": ("s-", "tab:orange", "from the KITTI world's M_c")}
+    for init in sorted({p["init"] for p in points}, reverse=True):
+        pts = sorted((p for p in points if p["init"] == init), key=lambda p: p["scans"])
+        marker, color, label = styles.get(init, ("^-", "tab:green", init))
+        ax.plot([p["scans"] for p in pts], [p["miou_old"] for p in pts], marker, color=color,
+                label=label)
+    scans = sorted({p["scans"] for p in points})
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(scans, [str(n) for n in scans])
+    ax.minorticks_off()
+    ax.set_xlabel("real train scans")
+    ax.set_ylabel("val mIoU_old (%)")
+    steps = sorted({p["steps"] for p in points})
+    ax.set_title(f"real SemanticKITTI val: {'/'.join(map(str, steps))} optimizer steps per "
+                 "point", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
 def discoveries_birdseye(ax, xyz: np.ndarray, flagged: np.ndarray, objects: Sequence,
                          labelled: Sequence[bool]) -> None:
     """The open-world loop's discovery from above on ``ax``: the scan in grey, flagged

@@ -23,7 +23,9 @@ class TrainConfig:
     data: str  # data set root (a world or real data)
     out: str = field(metadata={"runtime": True})  # run folder: checkpoints and the log
     world: str = "kitti"  # kitti | nuscenes: which split (old / novel classes) applies
-    init: str | None = None  # checkpoint to start from (M_c for --stage open)
+    # checkpoint to start from: M_c for --stage open, M_o / M_i for incremental; for
+    # --stage closed a closed-set model to fine-tune (e.g. one of a synthetic world)
+    init: str | None = None
     epochs: int = 10
     # peak of the warm-up + cosine schedule; None: 4e-3 from scratch (closed, upper),
     # 1e-3 fine-tuning (the paper's Adam rate)
@@ -38,6 +40,7 @@ class TrainConfig:
     # classes' logits within 72 steps (docs/decisions.md, "IL schedule")
     head_lr_scale: float = 1.0
     max_scans: int | None = None
+    scans: list[str] | None = None  # train on these scans of the train split only (names)
     num_redundant: int = 3  # r
     lambda_cal: float = 0.1
     lambda_syn: float = 1.0
@@ -84,6 +87,12 @@ class TrainConfig:
             raise ConfigError(f"stage {self.stage!r} unknown; use one of {', '.join(STAGES)}")
         if self.stage == "open" and not self.init:
             raise ConfigError("--stage open needs --init CHECKPOINT of a closed-set model")
+        if self.stage == "closed" and self.init and self.model:
+            raise ConfigError("--stage closed --init keeps the init's architecture; drop the "
+                              "model overrides")
+        if self.stage == "upper" and self.init:
+            raise ConfigError("--stage upper trains from scratch; --init applies to closed, open "
+                              "and incremental")
         if self.stage == "incremental" and not self.init:
             raise ConfigError("--stage incremental needs --init CHECKPOINT of an open-set model")
         if self.method not in IL_METHODS:
@@ -114,7 +123,7 @@ class TrainConfig:
             raise ConfigError(f"train config has unknown keys {unknown}; known: {sorted(names)}")
         # JSON gives any type: check each field against its annotation before using it
         kinds = {"str": (str, os.PathLike), "int": (int,), "float": (int, float), "bool": (bool,),
-                 "dict": (dict,)}
+                 "dict": (dict,), "list[str]": (list,)}
         for key, value in d.items():
             parts = [t.strip() for t in str(names[key].type).split("|")]
             if value is None and "None" in parts:

@@ -83,7 +83,11 @@ def build_model(
     geometry = world.geometry
     base = dict(geometry, **cfg.model)
     if cfg.stage == "closed":
-        return RealNet(ModelConfig(num_classes=split.num_old, num_redundant=0, **base)), None
+        if not cfg.init:
+            return RealNet(ModelConfig(num_classes=split.num_old, num_redundant=0, **base)), None
+        # warm start (e.g. a synthetic world's M_c fine-tuned on real scans): its architecture
+        pretrained, _ = load_checkpoint(cfg.init, split=split, stage="closed")
+        return pretrained, None
     if cfg.stage == "upper":
         n = split.num_old + len(split.novel)
         return RealNet(ModelConfig(num_classes=n, num_redundant=0, **base)), None
@@ -242,6 +246,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     torch.manual_seed(cfg.seed)
     split = get_split(cfg.world)
     data = dataset if dataset is not None else open_dataset(cfg.data, "train")
+    if cfg.scans is not None:
+        data = data.subset(cfg.scans)
     n_scans = len(data) if cfg.max_scans is None else min(cfg.max_scans, len(data))
     model, teacher = build_model(cfg, split, data.format)
     model.to(cfg.device)

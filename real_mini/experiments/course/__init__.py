@@ -5,7 +5,7 @@ Every figure uses one image size (:data:`RENDER_SIZE`), so the process-wide
 Open3D renderer is never resampled.
 
 One module per notebook (``scenes``, ``closed``, ``redundancy`` with its 2-D toy
-``toy2d``, ``synthesis``, ``incremental``, ``loop``) and what they share
+``toy2d``, ``synthesis``, ``incremental``, ``loop``, ``real``) and what they share
 (``common``); notebooks use them as ``from real_mini.experiments import course as C``.
 """
 
@@ -50,6 +50,12 @@ from real_mini.experiments.course.loop import (
     loop_strip,
     object_table,
 )
+from real_mini.experiments.course.real import (
+    open_vs_closed_figure,
+    real_model,
+    real_results,
+    real_root,
+)
 from real_mini.experiments.course.redundancy import describe_logits, fit_logits
 from real_mini.experiments.course.scenes import render_views, scan_summary, side_by_side
 from real_mini.experiments.course.synthesis import (
@@ -90,8 +96,12 @@ __all__ = [
     "novel_confusion",
     "object_report",
     "object_table",
+    "open_vs_closed_figure",
     "pseudo_label_figure",
     "pseudo_label_sweep",
+    "real_model",
+    "real_results",
+    "real_root",
     "render_views",
     "scan_summary",
     "score_table",

@@ -1,0 +1,65 @@
+"""Notebook 7, on real LiDAR: the real SemanticKITTI scans, the models trained on them, and
+the committed results of ``real-mini real`` (:mod:`real_mini.experiments.real`).
+
+The real scans are never in the repository (CC BY-NC-SA): :func:`real_root` finds
+``../shared/real_scans/semantickitti_mini`` beside the repository, or the root that
+``$REAL_MINI_REAL_ROOT`` names, and returns None when there is none.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from real_mini.data.dataset import model_labels
+from real_mini.data.scan import Scan
+from real_mini.data.taxonomy import get_split
+from real_mini.evaluation.evaluate import predict_open, predict_scan
+from real_mini.experiments.course.common import CHECKPOINTS, RENDER_SIZE, REPO
+from real_mini.model.network import RealNet, load_checkpoint
+from real_mini.rendering.views import prediction_panels
+
+#: where ``real-mini real`` writes the study that the notebook quotes
+RESULTS = REPO / "docs" / "results" / "real" / "real.json"
+#: the shipped models trained on the real mini set (its licence: REAL_LICENCE beside them)
+REAL_MODELS = {"closed": "semantickitti_mini_closed.pt", "open": "semantickitti_mini_open.pt"}
+
+
+def real_root() -> Path | None:
+    """The real SemanticKITTI root of the course, or None when it is absent."""
+    env = os.environ.get("REAL_MINI_REAL_ROOT")
+    root = Path(env) if env else REPO.parent / "shared" / "real_scans" / "semantickitti_mini"
+    return root if (root / "sequences").is_dir() else None
+
+
+def real_model(name: str) -> tuple[RealNet, Path]:
+    """M_c (``closed``) or M_o (``open``) trained by ``real-mini real`` on the real scans."""
+    path = CHECKPOINTS / REAL_MODELS[name]
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not shipped; `real-mini real --data ROOT --out "
+                                "runs/real` trains it and `real-mini ship --results runs/real` "
+                                "copies it here")
+    return load_checkpoint(path, split=get_split("kitti"))[0], path
+
+
+def real_results() -> dict:
+    """The committed study (``docs/results/real/real.json``)."""
+    if not RESULTS.is_file():
+        raise FileNotFoundError(f"{RESULTS}: not committed; `real-mini real` writes it")
+    return json.loads(RESULTS.read_text())
+
+
+def open_vs_closed_figure(m_c: RealNet, m_o: RealNet, scan: Scan, thresholds: dict):
+    """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) on one scan, at the λ_th
+    ``thresholds["msp"]`` / ``thresholds["real"]`` picked on the val split."""
+    split = get_split("kitti")
+    gt = model_labels(scan, split, "eval")
+    msp = predict_scan(m_c, scan, "msp", split.num_old)
+    real = predict_scan(m_o, scan, "real", split.num_old)
+    labels = [gt, msp["pred"], predict_open(msp["pred"], msp["score"], thresholds["msp"]),
+              predict_open(real["pred"], real["score"], thresholds["real"])]
+    titles = ["ground truth (other-vehicle = unknown, pink)", "closed-set M_c",
+              f"MSP open-set (λ_th={thresholds['msp']:.2f})",
+              f"REAL open-set M_o (λ_th={thresholds['real']:.2f})"]
+    return prediction_panels(scan.xyz, labels, titles, split, **RENDER_SIZE)
