@@ -208,8 +208,12 @@ def _kernel_says(lab, code: str, notebook: str = NOTEBOOK) -> str:
     from jupyter_client import BlockingKernelClient
 
     url = f"{lab['base']}/api/sessions?token={lab['token']}"
-    sessions = json.load(urllib.request.urlopen(url, timeout=10))
-    (kernel_id,) = [s["kernel"]["id"] for s in sessions if s["path"].endswith(notebook)]
+
+    def kernel_ids() -> list[str]:
+        sessions = json.load(urllib.request.urlopen(url, timeout=10))
+        return [s["kernel"]["id"] for s in sessions if s["path"].endswith(notebook)]
+
+    (kernel_id,) = _wait(kernel_ids, 120, f"the kernel session of {notebook}")
     client = BlockingKernelClient(connection_file=str(lab["runtime"] / f"kernel-{kernel_id}.json"))
     client.load_connection_file()
     client.start_channels()
@@ -248,8 +252,12 @@ def _run_all(d, lab, notebook: str) -> None:
           90, "the notebook to open")
     _wait(lambda: "Idle" in _js(d, "return document.body.textContent"), 120,
           "the kernel to start", d)
+    # checked cells keep their stored prompt numbers: a run shows as '*' or a changed prompt
+    stored = _js(d, CELL_STATE)
+
     def started() -> bool:
-        return any("*" in p or re.search(r"\d", p) for p in _js(d, CELL_STATE))
+        now = _js(d, CELL_STATE)
+        return any("*" in p for p in now) or now != stored
 
     # a Run All chosen while the kernel is still connecting does nothing: choose it again
     for attempt in range(3):
@@ -265,12 +273,18 @@ def _run_all(d, lab, notebook: str) -> None:
         except AssertionError:
             if attempt == 2:
                 raise
-    # the kernel answers this request only after every queued cell of Run All
+    # JupyterLab sends the cells of Run All one at a time: wait until every prompt has its
+    # number (a failing cell stops Run All: say which error instead of timing out)
     _kernel_says(lab, "pass", notebook)
-    prompts = _wait(lambda: (p := _js(d, CELL_STATE)) and not any("*" in x for x in p) and p,
-                    60, "the last prompt to update", d)
-    assert all(re.search(r"\d", p) for p in prompts), prompts
-    assert _js(d, ERRORS) == []
+
+    def finished() -> list[str] | None:
+        errors = _js(d, ERRORS)
+        if errors:
+            raise AssertionError(f"{notebook}: a cell failed: {errors[0][-800:]}")
+        p = _js(d, CELL_STATE)
+        return p if p and all(re.search(r"\d", x) and "*" not in x for x in p) else None
+
+    _wait(finished, 900, f"every cell of {notebook} to run", d)
 
 
 def _fail_with_screenshot(d, lab, request) -> None:

@@ -12,6 +12,7 @@ from real_mini.data.taxonomy import KITTI_SPLIT
 from real_mini.errors import ConfigError
 from real_mini.experiments import real
 from real_mini.model.network import load_checkpoint
+from real_mini.training import runs
 from real_mini.training.trainer import TrainConfig, train
 
 SMALL = {"widths": [8, 16], "feat_dim": 16}
@@ -42,7 +43,9 @@ def test_upper_bound_refuses_an_init():
 
 def test_scans_restrict_training_to_the_named_scans(tiny_world, tmp_path):
     names = open_dataset(tiny_world, "train").names()
-    path = train(_closed(tiny_world, tmp_path / "one", scans=[names[1]]))
+    cfg = _closed(tiny_world, tmp_path / "one", scans=[names[1]])
+    path = train(cfg)
+    assert runs.differences(runs.saved_inputs(path.parent), cfg) == []  # reusable as is
     inputs = json.loads((path.parent / "run_inputs.json").read_text())
     assert inputs["config"]["scans"] == [names[1]]
     assert inputs["data"]["train"] == open_dataset(tiny_world, "train").subset(
@@ -96,3 +99,30 @@ def test_study_end_to_end_on_a_semantickitti_layout_root(tiny_world, tmp_path, m
     assert "zero-shot world M_c IoU" in md and "| 3 |" in md
     assert (tmp_path / "study" / "renders" / "real_curve.png").is_file()
 
+
+
+def test_committed_real_tables_are_rendered_from_their_json():
+    """docs/results_real.md holds exactly what docs/results/real/real.json renders to."""
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    result = json.loads((repo / "docs" / "results" / "real" / "real.json").read_text())
+    assert real.real_markdown(result) in (repo / "docs" / "results_real.md").read_text()
+    # the checkpoints the notebook loads are the study's
+    assert result["oseg"]["checkpoints"]["open-real"].endswith("open-real/model.pt")
+
+
+def test_shipped_real_models_reproduce_the_committed_study():
+    """The half-precision M_c shipped for notebook 7 scores what the study measured (on the
+    real val scans, where they are present)."""
+    from real_mini.data.taxonomy import get_split
+    from real_mini.experiments import course as C
+
+    m_c, path = C.real_model("closed")
+    assert (path.parent / "semantickitti_mini_LICENCE.md").is_file()
+    root = C.real_root()
+    if root is None:
+        pytest.skip("the real scans (../shared/real_scans/semantickitti_mini) are not present")
+    committed = C.real_results()["closed"]["miou_old"]
+    assert real.evaluate_closed(m_c, root, get_split("kitti"))["miou_old"] == pytest.approx(
+        committed, abs=0.5)

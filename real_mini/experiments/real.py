@@ -19,6 +19,7 @@ class the val scans do not hold cannot be scored, only predicted by mistake).
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -40,7 +41,7 @@ from real_mini.training.trainer import TrainConfig
 REAL_PROTOCOL = Protocol({}, closed_epochs=32, open_epochs=4, upper_epochs=32, lovasz=1.0,
                          upper=False)
 #: train-scan counts of the learning curve
-CURVE_SCANS = (5, 10, 20, 40)
+CURVE_SCANS = (5, 20, 40)
 WORLD = "kitti"  # a SemanticKITTI root takes the KITTI world's split (18 old + other-vehicle)
 
 
@@ -98,31 +99,42 @@ def spread(names: list[str], n: int) -> list[str]:
     return [names[i] for i in idx]
 
 
+def train_seconds(checkpoint: Path) -> float:
+    """Seconds the run's epochs took, from its log (also for a reused run)."""
+    lines = (checkpoint.parent / "train_log.jsonl").read_text().splitlines()
+    return sum(json.loads(line)["seconds"] for line in lines if line.strip())
+
+
 def learning_curve(
     root: str | Path, out: str | Path, world_closed: str | None, steps: int,
     counts: tuple[int, ...] = CURVE_SCANS, protocol: Protocol = REAL_PROTOCOL,
     device: str = "cpu", force: bool = False,
 ) -> list[dict]:
     """Val mIoU_old of M_c trained on ``counts`` real scans, from scratch and (when
-    ``world_closed`` is given) from the world's M_c, each with ``steps`` optimizer steps."""
+    ``world_closed`` is given) from the world's M_c, each with ``steps`` optimizer steps.
+
+    The point of all train scans with the study's init is the study's M_c itself
+    (``<out>/runs/kitti/closed``, the same run key), so it is not trained twice."""
     split = get_split(WORLD)
     names = open_dataset(root, "train").names()
     inits = {"scratch": None} | ({"world": str(world_closed)} if world_closed else {})
     points = []
     for n in counts:
-        scans = spread(names, n)
-        epochs = max(1, round(steps / len(scans)))
+        subset = spread(names, n)
+        scans = None if len(subset) == len(names) else subset
+        epochs = max(1, round(steps / len(subset)))
         for label, init in inits.items():
+            study_mc = scans is None and init == (str(world_closed) if world_closed else None)
+            name = "closed" if study_mc else f"curve-{label}-{n}"
             cfg = TrainConfig(stage="closed", data=str(root), world=WORLD, init=init,
-                              out=str(Path(out) / "runs" / WORLD / f"curve-{label}-{n}"),
-                              epochs=epochs, scans=scans, lovasz=protocol.lovasz,
-                              seed=protocol.seed, device=device)
-            t0 = time.time()
-            model, _ = load_checkpoint(train_or_reuse(cfg, force), split=split)
-            seconds = time.time() - t0
+                              out=str(Path(out) / "runs" / WORLD / name), epochs=epochs,
+                              scans=scans, batch_size=protocol.batch_size,
+                              lovasz=protocol.lovasz, seed=protocol.seed, device=device)
+            path = train_or_reuse(cfg, force)
+            model, _ = load_checkpoint(path, split=split)
             report = evaluate_closed(model, root, split, device)
-            points.append({"init": label, "scans": len(scans), "epochs": epochs,
-                           "steps": epochs * len(scans), "train_s": round(seconds, 1),
+            points.append({"init": label, "scans": len(subset), "epochs": epochs,
+                           "steps": epochs * len(subset), "train_s": round(train_seconds(path), 1),
                            **report})
     return points
 
@@ -148,6 +160,9 @@ def run_real(
     m_c, _ = load_checkpoint(oseg["checkpoints"]["closed"], split=split)
     result["closed"] = evaluate_closed(m_c, root, split, device)
     result["oseg"] = oseg
+    # from the runs' logs, so that a rerun reusing them still reports what training took
+    result["train_s"] = {name: round(train_seconds(Path(path)), 1)
+                         for name, path in oseg["checkpoints"].items()}
     timings["OSeg (M_c, M_o, evaluation)"] = time.time() - t0
     if curve:
         t0 = time.time()
@@ -165,7 +180,14 @@ def run_real(
 def real_markdown(result: dict) -> str:
     """The study's tables: Tab. 1 on the val split, M_c per class, zero-shot, the curve."""
     oseg = result["oseg"]
-    lines = [oseg_markdown(oseg).replace("(test split)", "(real scans)").rstrip(), ""]
+    tables = oseg_markdown(oseg).replace("kitti world (test split)", "real scans (val split)")
+    tables = tables.replace(", kitti world", ", real scans").rstrip().splitlines()
+    # the stage times of a rerun that reused its runs are not what training took: the
+    # training seconds from the runs' logs follow instead
+    lines = [line for line in tables if not line.startswith("Time (s):")] + [""]
+    if "train_s" in result:
+        lines += ["Training time from the runs' logs (s): " + ", ".join(
+            f"{name} {sec:.0f}" for name, sec in result["train_s"].items()), ""]
     reports = [("M_c (this study)", result["closed"])]
     if "zero_shot" in result:
         reports.append(("zero-shot world M_c", result["zero_shot"]))
@@ -173,7 +195,9 @@ def real_markdown(result: dict) -> str:
               "| class | share of points | " + " | ".join(
                   f"{name} IoU | {name}: predicted as" for name, _ in reports) + " |",
               "|---|---|" + "---|---|" * len(reports)]
-    for cls, c in result["closed"]["classes"].items():
+    classes = result["closed"]["classes"]  # in model-id order (the JSON sorts its keys)
+    for cls in (c for c in get_split(WORLD).model_classes if c in classes):
+        c = classes[cls]
         cells = [f"{c['share']:.2f} %"]
         for _, r in reports:
             rc = r["classes"][cls]
@@ -193,6 +217,10 @@ def real_markdown(result: dict) -> str:
             lines.append(f"| {n} | " + " | ".join(
                 f"{at[k]['miou_old']:.1f}" for k in sorted(at, reverse=True))
                 + f" | {next(iter(at.values()))['steps']} |")
+    if "curve" in result:
+        lines += ["", "Training time of the curve's runs from their logs (s): " + ", ".join(
+            f"{p['init']} {p['scans']} {p['train_s']:.0f}" for p in result["curve"])]
     t = result["timings_s"]
-    lines += ["", "Time (s): " + ", ".join(f"{k} {v}" for k, v in t.items())]
+    lines += ["", "Wall time of this call (s; reused runs are not retrained): "
+              + ", ".join(f"{k} {v}" for k, v in t.items())]
     return "\n".join(lines) + "\n"

@@ -130,8 +130,8 @@ def learning_curve_plot(points: Sequence[Mapping]) -> Figure:
     ax.set_xlabel("real train scans")
     ax.set_ylabel("val mIoU_old (%)")
     steps = sorted({p["steps"] for p in points})
-    ax.set_title(f"real SemanticKITTI val: {'/'.join(map(str, steps))} optimizer steps per "
-                 "point", fontsize=9)
+    ax.set_title(f"real SemanticKITTI val: {'/'.join(map(str, steps))} optimizer steps and "
+                 "one seed per point", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, frameon=False)
     fig.tight_layout()

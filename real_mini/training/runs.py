@@ -80,7 +80,10 @@ def _data_now(cfg: TrainConfig, name: str) -> str | None:
     if name == NOVEL_LABELS:
         return labels_digest(cfg.novel_labels)
     try:
-        return open_dataset(cfg.data, name).fingerprint()
+        data = open_dataset(cfg.data, name)
+        if name == "train" and cfg.scans is not None:  # the run read these scans only
+            data = data.subset(cfg.scans)
+        return data.fingerprint()
     except (ConfigError, FormatError):
         return None  # gone, or never there (the saved fingerprint is None then too)
 

@@ -117,9 +117,12 @@ def model_card(path: str | Path):
     """One Markdown paragraph: which model ``path`` is, and how and on how much it was trained."""
     from IPython.display import Markdown
 
+    from real_mini.experiments.course.real import REAL_MODELS, real_model_card
     from real_mini.experiments.ship import training_record
 
     path = Path(path)
+    if path.name in REAL_MODELS.values():
+        return real_model_card(path)
     payload = read_checkpoint(path)
     cfg, model_cfg = payload["train_config"], payload["model_config"]
     what = STAGE_NAMES[payload["stage"]]

@@ -17,7 +17,7 @@ from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import get_split
 from real_mini.evaluation.evaluate import predict_open, predict_scan
 from real_mini.experiments.course.common import CHECKPOINTS, RENDER_SIZE, REPO
-from real_mini.model.network import RealNet, load_checkpoint
+from real_mini.model.network import RealNet, load_checkpoint, read_checkpoint
 from real_mini.rendering.views import prediction_panels
 
 #: where ``real-mini real`` writes the study that the notebook quotes
@@ -63,3 +63,26 @@ def open_vs_closed_figure(m_c: RealNet, m_o: RealNet, scan: Scan, thresholds: di
               f"MSP open-set (λ_th={thresholds['msp']:.2f})",
               f"REAL open-set M_o (λ_th={thresholds['real']:.2f})"]
     return prediction_panels(scan.xyz, labels, titles, split, **RENDER_SIZE)
+
+
+def real_model_card(path: str | Path):
+    """The model card of a model trained on the real scans (see :func:`model_card`)."""
+    from IPython.display import Markdown
+
+    from real_mini.experiments.course.common import STAGE_NAMES
+
+    path = Path(path)
+    payload = read_checkpoint(path)
+    cfg = payload["train_config"]
+    scores = ""
+    if RESULTS.is_file():
+        rows = real_results()["oseg"]["table1"]
+        row = rows["closed" if payload["stage"] == "closed" else "real"]
+        scores = f" On the 10 real val scans it scores mIoU_old {row['miou_old']:.1f}"
+        scores += (f", unknown AUROC {row['auroc']:.1f}." if payload["stage"] == "open" else ".")
+    start = " from the KITTI world's M_c" if cfg["init"] and payload["stage"] == "closed" else ""
+    return Markdown(
+        f"**`{path.name}`**: {STAGE_NAMES[payload['stage']]}, trained by `real-mini real` for "
+        f"{cfg['epochs']} epochs on the 40 real SemanticKITTI train scans{start} "
+        f"({payload['num_parameters']:,} parameters; licence CC BY-NC-SA, see "
+        f"`semantickitti_mini_LICENCE.md`).{scores}")
