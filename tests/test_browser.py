@@ -252,12 +252,15 @@ def _run_all(d, lab, notebook: str) -> None:
           90, "the notebook to open")
     _wait(lambda: "Idle" in _js(d, "return document.body.textContent"), 120,
           "the kernel to start", d)
-    # checked cells keep their stored prompt numbers: a run shows as '*' or a changed prompt
-    stored = _js(d, CELL_STATE)
+    # checked cells keep their stored prompt numbers: a run shows as '*' or as more numbered
+    # prompts than the committed notebook holds (JupyterLab autosaves its copy)
+    cells = json.loads((REPO / "notebooks" / notebook).read_text())["cells"]
+    stored = sum(c["cell_type"] == "code" and c.get("execution_count") is not None
+                 for c in cells)
 
     def started() -> bool:
         now = _js(d, CELL_STATE)
-        return any("*" in p for p in now) or now != stored
+        return any("*" in p for p in now) or sum(bool(re.search(r"\d", p)) for p in now) > stored
 
     # a Run All chosen while the kernel is still connecting does nothing: choose it again
     for attempt in range(3):
