@@ -7,7 +7,10 @@ Each notebook of ``notebooks/`` is executed in that folder (so live runs already
 again) and exported to one self-contained HTML page (figures embedded as data
 URIs); links between notebooks point to the pages; ``index.html`` is the start
 page. Formulas are typeset by a MathJax copied into the site (from the
-``jupyter-server-mathjax`` package), so the pages need no network either. The build fails, naming the notebook and cell, when a cell raises, and
+``jupyter-server-mathjax`` package), so text, formulas and figures need no network (nbconvert's
+template still names require.js and mermaid on a CDN: only the widget views, which need a
+kernel anyway, would use them). The build fails, naming the notebook and cell, when a cell
+raises, and
 ``check_site`` verifies every page: no error output, each notebook's figures
 present, every link between pages resolving.
 """
@@ -96,7 +99,9 @@ def check_site(out: Path) -> list[str]:
                             f"{figures[name]} figures")
         if "jp-OutputArea-output" in html and "Traceback (most recent call last)" in html:
             problems.append(f"{name}: shows a traceback")
-        if MATHJAX not in html or "cdnjs" in html:
+        # nbconvert's template still loads require.js (widget views) and mermaid from a CDN;
+        # the formulas must not need it
+        if MATHJAX not in html or re.search(r"https?://[^\"']*mathjax", html, re.I):
             problems.append(f"{name}: does not typeset with the site's own MathJax")
         for target in re.findall(r'href="(\d\d_\w+\.html)"', html):
             if not (out / target).is_file():
