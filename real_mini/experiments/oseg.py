@@ -253,17 +253,23 @@ def render_comparison(m_c, m_o, test: LidarDataset, split: Split, rows: dict, pa
                       device: str = "cpu") -> Path:
     """GT | closed-set | MSP open-set | REAL open-set on the test scan with most novel points."""
     scan = test[most_novel_scan(test, split)]
+    thresholds = {m: rows[m]["threshold"] or 0.5 for m in ("msp", "real")}
+    return save_png(comparison_figure(m_c, m_o, scan, split, thresholds, device), path)
+
+
+def comparison_figure(m_c, m_o, scan, split: Split, thresholds: dict[str, float],
+                      device: str = "cpu"):
+    """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) of one scan, at the λ_th
+    ``thresholds["msp"]`` / ``thresholds["real"]``."""
     gt = model_labels(scan, split, "eval")
     msp = predict_scan(m_c, scan, "msp", split.num_old, device)
     real = predict_scan(m_o, scan, "real", split.num_old, device)
-    th_msp = rows["msp"]["threshold"] or 0.5
-    th_real = rows["real"]["threshold"] or 0.5
+    th_msp, th_real = thresholds["msp"], thresholds["real"]
     labels = [gt, msp["pred"], predict_open(msp["pred"], msp["score"], th_msp),
               predict_open(real["pred"], real["score"], th_real)]
     titles = ["ground truth (novel = unknown, pink)", "closed-set M_c",
               f"MSP open-set (λ_th={th_msp:.2f})", f"REAL open-set M_o (λ_th={th_real:.2f})"]
-    fig = prediction_panels(scan.xyz, labels, titles, split)
-    return save_png(fig, path)
+    return prediction_panels(scan.xyz, labels, titles, split)
 
 
 _METRIC_HEAD = "AUPR | AUROC | mIoU_old | val AUPR | val AUROC | val mIoU_old |"

@@ -12,13 +12,10 @@ import json
 import os
 from pathlib import Path
 
-from real_mini.data.dataset import model_labels
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import get_split
-from real_mini.evaluation.evaluate import predict_open, predict_scan
-from real_mini.experiments.course.common import CHECKPOINTS, RENDER_SIZE, REPO
+from real_mini.experiments.course.common import CHECKPOINTS, REPO
 from real_mini.model.network import RealNet, load_checkpoint, read_checkpoint
-from real_mini.rendering.views import prediction_panels
 
 #: where ``real-mini real`` writes the study that the notebook quotes
 RESULTS = REPO / "docs" / "results" / "real" / "real.json"
@@ -51,19 +48,11 @@ def real_results() -> dict:
 
 
 def open_vs_closed_figure(m_c: RealNet, m_o: RealNet, scan: Scan, thresholds: dict):
-    """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) on one scan, at the λ_th
-    ``thresholds["msp"]`` / ``thresholds["real"]`` picked on the val split."""
-    split = get_split("kitti")
-    gt = model_labels(scan, split, "eval")
-    msp = predict_scan(m_c, scan, "msp", split.num_old)
-    real = predict_scan(m_o, scan, "real", split.num_old)
-    labels = [gt, msp["pred"], predict_open(msp["pred"], msp["score"], thresholds["msp"]),
-              predict_open(real["pred"], real["score"], thresholds["real"])]
-    titles = ["ground truth (other-vehicle = unknown, pink)", "closed-set M_c",
-              f"MSP open-set (λ_th={thresholds['msp']:.2f})",
-              f"REAL open-set M_o (λ_th={thresholds['real']:.2f})"]
-    return prediction_panels(scan.xyz, labels, titles, split, **RENDER_SIZE)
+    """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) on one scan of the KITTI
+    split, at the λ_th ``thresholds["msp"]`` / ``thresholds["real"]`` picked on val."""
+    from real_mini.experiments.oseg import comparison_figure  # heavy imports stay lazy
 
+    return comparison_figure(m_c, m_o, scan, get_split("kitti"), thresholds)
 
 def real_model_card(path: str | Path):
     """The model card of a model trained on the real scans (see :func:`model_card`)."""
