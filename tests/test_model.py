@@ -184,3 +184,32 @@ def test_folded_batchnorm_computes_the_same_logits_and_leaves_the_model_alone(ba
     with torch.no_grad():
         a, f = model.logits_open(model(pts, b, 1)), folded.logits_open(folded(pts, b, 1))
     assert torch.allclose(a, f, atol=1e-4)
+
+
+def test_gather_pixels_matches_indexing_for_a_batch_of_two():
+    from real_mini.model.backbone import gather_pixels
+
+    img = torch.randn(2, 5, 4, 6)
+    b = torch.tensor([0, 1, 1, 0])
+    row, col = torch.tensor([0, 3, 2, 1]), torch.tensor([5, 0, 4, 2])
+    flat = (b * 4 + row) * 6 + col
+    assert torch.equal(gather_pixels(img, flat), img[b, :, row, col])
+
+
+def test_dropout_samples_are_full_forward_passes_with_the_bottleneck_dropout_on():
+    """MC-Dropout runs the encoder once; each sample equals a whole forward pass with the
+    same dropout mask, and the model is left in eval mode."""
+    torch.manual_seed(0)
+    model = RealNet(ModelConfig(num_classes=18, num_redundant=0, dropout=0.5, **SMALL)).eval()
+    pts, b = _points()
+    torch.manual_seed(3)
+    samples = model.dropout_samples(pts, b, 3)
+    torch.manual_seed(3)
+    model.backbone.bottleneck_dropout.train()
+    with torch.no_grad():
+        full = [model(pts, b, 1) for _ in range(3)]
+    model.eval()
+    for s, f in zip(samples, full, strict=True):
+        assert torch.equal(s.normal, f.normal)
+    assert not torch.equal(samples[0].normal, samples[1].normal)  # the masks differ
+    assert not any(m.training for m in model.modules())

@@ -1,5 +1,7 @@
 """Unknown scores are a registry: a new baseline is one entry, and every table takes it."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -45,3 +47,23 @@ def test_a_registered_score_reaches_evaluation_and_table_1(entropy, tiny_world, 
     assert "| Entropy |" in out["markdown"] and "| Entropy |" in table1_markdown(out["results"])
     assert torch.is_tensor(SCORES["entropy"].fn(scores_mod.ScanOutput(
         model, model.forward_scan(scan.points)[0], None, None, 18)))
+
+
+def test_scores_from_one_forward_pass_equal_one_method_at_a_time(tiny_world, tmp_path):
+    from real_mini.data.dataset import open_dataset
+    from real_mini.data.taxonomy import get_split
+    from real_mini.evaluation.evaluate import evaluate_method, evaluate_methods
+    from real_mini.model.network import load_checkpoint
+
+    closed = train(TrainConfig(stage="closed", data=str(tiny_world), out=str(tmp_path / "c"),
+                               epochs=1, max_scans=1, model=SMALL))
+    model, _ = load_checkpoint(closed)
+    split = get_split("kitti")
+    val, test = open_dataset(tiny_world, "val"), open_dataset(tiny_world, "test")
+    methods = names_for("closed")
+    together = evaluate_methods(model, val, test, split, methods, max_scans=2)
+    for method in methods:
+        row, c = evaluate_method(model, val, test, split, method, max_scans=2)
+        # json: a NaN metric (no novel point in a tiny split) equals itself
+        assert json.dumps(together[method][0], sort_keys=True) == json.dumps(row, sort_keys=True)
+        np.testing.assert_array_equal(together[method][1].score, c.score)

@@ -41,12 +41,23 @@ def predict_scan(
 
     ``num_old`` (C) is needed by the upper bound, whose columns after C are novel.
     """
+    pred, scores = scan_scores(model, scan, [method], num_old, device)
+    return {"pred": pred, "score": scores[method]}
+
+
+@torch.no_grad()
+def scan_scores(
+    model: RealNet, scan: Scan, methods: list[str], num_old: int, device: str = "cpu"
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The closed-set prediction and the unknown score of each of ``methods``, all from
+    one forward pass (MC-Dropout adds its dropout samples)."""
+    unknown = [m for m in methods if m not in SCORES]
+    if unknown:
+        raise ValueError(f"method {unknown[0]!r} unknown; use one of {', '.join(SCORES)}")
     out, points, batch = model.forward_scan(scan.points, device)
-    if method not in SCORES:
-        raise ValueError(f"method {method!r} unknown; use one of {', '.join(SCORES)}")
-    pred = model.predict_closed(out)
-    score = SCORES[method].fn(ScanOutput(model, out, points, batch, num_old))
-    return {"pred": pred.cpu().numpy(), "score": score.float().cpu().numpy()}
+    pred = model.predict_closed(out).cpu().numpy()
+    s = ScanOutput(model, out, points, batch, num_old)
+    return pred, {m: SCORES[m].fn(s).float().cpu().numpy() for m in methods}
 
 
 @torch.no_grad()
@@ -77,17 +88,28 @@ def collect(
     max_scans: int | None = None, desc: str = "", step: int = 0,
 ) -> Collected:
     """Per-point targets, predictions and scores; ``step`` novel classes count as known."""
+    return collect_methods(model, data, split, [method], device, max_scans,
+                           desc or f"eval {method}", step)[method]
+
+
+def collect_methods(
+    model: RealNet, data: LidarDataset, split: Split, methods: list[str], device: str = "cpu",
+    max_scans: int | None = None, desc: str = "", step: int = 0,
+) -> dict[str, Collected]:
+    """:func:`collect` for several methods of one model, one forward pass per scan."""
     n = len(data) if max_scans is None else min(max_scans, len(data))
-    targets, preds, scores = [], [], []
-    for i in tqdm(range(n), desc=desc or f"eval {method}", leave=False):
+    targets, preds, scores = [], [], {m: [] for m in methods}
+    for i in tqdm(range(n), desc=desc or "eval", leave=False):
         scan = data[i]
         t = model_labels(scan, split, "eval", step=step)
-        r = predict_scan(model, scan, method, split.num_old, device)
+        pred, score = scan_scores(model, scan, methods, split.num_old, device)
         keep = t != IGNORE
         targets.append(t[keep])
-        preds.append(r["pred"][keep])
-        scores.append(r["score"][keep])
-    return Collected(np.concatenate(targets), np.concatenate(preds), np.concatenate(scores))
+        preds.append(pred[keep])
+        for m in methods:
+            scores[m].append(score[m][keep])
+    target, pred = np.concatenate(targets), np.concatenate(preds)
+    return {m: Collected(target, pred, np.concatenate(scores[m])) for m in methods}
 
 
 def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device: str = "cpu",
@@ -145,18 +167,28 @@ def evaluate_method(
     The row's ``"val"`` holds the same metrics on the val split (at the same λ_th),
     where design choices between variants are made without looking at test.
     """
-    threshold, cv = None, None
-    if val is not None:
-        cv = collect(model, val, split, method, device, max_scans, desc=f"val {method}",
-                     step=model.config.num_promoted)
-        if SCORES[method].has_score and SCORES[method].model != "upper":
-            threshold = threshold_of(cv)
-    ct = collect(model, test, split, method, device, max_scans, desc=f"test {method}",
-                 step=model.config.num_promoted)
-    row = oseg_metrics(ct, split, method, threshold)
-    if cv is not None:
-        row["val"] = oseg_metrics(cv, split, method, threshold)
-    return row, ct
+    return evaluate_methods(model, val, test, split, [method], device, max_scans)[method]
+
+
+def evaluate_methods(
+    model: RealNet, val: LidarDataset | None, test: LidarDataset, split: Split,
+    methods: list[str], device: str = "cpu", max_scans: int | None = None,
+) -> dict[str, tuple[dict, Collected]]:
+    """:func:`evaluate_method` for several methods of one model, one forward pass per scan."""
+    step = model.config.num_promoted
+    cv = None if val is None else collect_methods(model, val, split, methods, device,
+                                                  max_scans, "val", step)
+    ct = collect_methods(model, test, split, methods, device, max_scans, "test", step)
+    results = {}
+    for method in methods:
+        threshold = None
+        if cv is not None and SCORES[method].has_score and SCORES[method].model != "upper":
+            threshold = threshold_of(cv[method])
+        row = oseg_metrics(ct[method], split, method, threshold)
+        if cv is not None:
+            row["val"] = oseg_metrics(cv[method], split, method, threshold)
+        results[method] = (row, ct[method])
+    return results
 
 
 def table1_markdown(results: dict[str, dict[str, dict]]) -> str:

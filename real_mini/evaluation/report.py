@@ -8,7 +8,7 @@ from real_mini.data.dataset import open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import get_split
 from real_mini.errors import ConfigError
-from real_mini.evaluation.evaluate import evaluate_method, il_metrics, table1_markdown
+from real_mini.evaluation.evaluate import evaluate_methods, il_metrics, table1_markdown
 from real_mini.evaluation.scores import names_for
 from real_mini.model.network import load_checkpoint
 
@@ -34,9 +34,9 @@ def evaluate_oseg(
         if not path:
             continue
         model, _ = load_checkpoint(path, split=split, stage=kind)
-        for method in names_for(kind):
-            rows[method] = evaluate_method(model, val, test, split, method, device,
-                                           max_scans)[0]
+        for method, (row, _) in evaluate_methods(model, val, test, split, names_for(kind),
+                                                 device, max_scans).items():
+            rows[method] = row
     results = {world: rows}
     markdown = table1_markdown(results)
     write_json_atomic(targets[0], results)

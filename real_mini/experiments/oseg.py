@@ -25,7 +25,7 @@ from real_mini.data.taxonomy import UNKNOWN, Split, get_split
 from real_mini.errors import ConfigError, ResumeMismatch
 from real_mini.evaluation.evaluate import (
     collect,
-    evaluate_method,
+    evaluate_methods,
     predict_open,
     predict_scan,
     table1_markdown,
@@ -183,14 +183,14 @@ def run_oseg(
         if path is None:
             continue
         model, _ = load_checkpoint(path, split=split, stage=kind)
-        for method in names_for(kind):
-            rows[method], collected[method] = evaluate_method(model, val, test, split, method,
-                                                              device)
+        for method, (row, c) in evaluate_methods(model, val, test, split, names_for(kind),
+                                                 device).items():
+            rows[method], collected[method] = row, c
     variants = {}
     for name, path in open_ckpts.items():  # the REAL variants: sweeps and ablations
         model, _ = load_checkpoint(path, split=split, stage="open")
-        for method in names_for("open"):
-            row, c = evaluate_method(model, val, test, split, method, device)
+        for method, (row, c) in evaluate_methods(model, val, test, split, names_for("open"),
+                                                 device).items():
             if method == "real":
                 variants[name] = row
             if name == "real":

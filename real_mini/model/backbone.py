@@ -2,8 +2,9 @@
 
 Every backbone takes ``(points (N, 4), batch (N,), batch_size, subset)`` and
 returns features of the points ``subset`` indexes (all N when it is None); the
-REAL head does not care which one produced them. Register a new backbone in
-:data:`BACKBONES`.
+REAL head does not care which one produced them. Its forward is
+``decode(encode(...))``, split at the bottleneck dropout, so MC-Dropout draws its
+samples from one encoder pass. Register a new backbone in :data:`BACKBONES`.
 
 Both backbones are compact range-image U-Nets in the SalsaNext / RangeNet++
 family: points are averaged into a H x W spherical image, a 4-level U-Net
@@ -22,6 +23,8 @@ makes MC-Dropout usable as a baseline.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -61,6 +64,29 @@ class ResBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return F.leaky_relu(self.body(x) + self.shortcut(x), 0.1)
+
+
+@dataclass
+class Encoded:
+    """What :meth:`RangeUNet.encode` hands to :meth:`RangeUNet.decode`."""
+
+    skips: list[torch.Tensor]  # the stem's and each level's output, the bottleneck last
+    flat: torch.Tensor  # (n,) each point's flat pixel index (b * H + row) * W + col
+    point: torch.Tensor  # (n, 32) the per-point branch
+
+
+def gather_pixels(image: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
+    """(n, C) channels of a (B, C, H, W) image at the flat pixel indices ``flat``
+    (``(b * H + row) * W + col``).
+
+    The gather runs along the pixels of a channel-major (C, B*H*W) view: a (B*H*W, C)
+    permuted view has strided rows, and gathering those took 11 ms for a 120k-point
+    scan against 2 ms here. index_select, not advanced indexing: its backward
+    (index_add) is deterministic on CPU, while that of ``image[b, :, row, col]``
+    (index_put with accumulate) is not.
+    """
+    channels = image.shape[1]
+    return image.transpose(0, 1).reshape(channels, -1).index_select(1, flat).t()
 
 
 class RangeUNet(nn.Module):
@@ -109,30 +135,36 @@ class RangeUNet(nn.Module):
         its pixel (``pixel``: the input image's channels at each point's pixel)."""
         return torch.cat([feats, feats[:, 4:5] - pixel[:, 4:5]], dim=1)
 
-    def forward(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int,
-                subset: torch.Tensor | None = None) -> torch.Tensor:
+    def encode(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int,
+               subset: torch.Tensor | None = None) -> Encoded:
+        """Everything before the bottleneck dropout: the encoder's skips and the per-point
+        branch, of the points ``subset`` indexes (all when None)."""
         row, col, rng = project(points[:, :3], self.height, self.width, self.fov_up, self.fov_down)
         feats = point_features(points, rng)
         img = self.image(feats, batch, row, col, batch_size)
         skips = [self.stem(img)]
         for block in self.down:
             skips.append(block(skips[-1]))
+        flat = (batch * self.height + row) * self.width + col
+        if subset is not None:  # training on a sample of the points: the image saw them all
+            flat, feats = flat.index_select(0, subset), feats.index_select(0, subset)
+        point = self.point_mlp(self.point_inputs(feats, gather_pixels(img, flat)))
+        return Encoded(skips, flat, point)
+
+    def decode(self, enc: Encoded) -> torch.Tensor:
+        """From the bottleneck dropout on: the decoder, and each point's pixel feature fused
+        with its own branch."""
+        skips = list(enc.skips)
         x = self.bottleneck_dropout(skips.pop())
         for block in self.up:
             skip = skips.pop()
             x = F.interpolate(x, size=skip.shape[-2:], mode="nearest")
             x = block(torch.cat([x, skip], dim=1))
-        flat = (batch * self.height + row) * self.width + col
-        if subset is not None:  # training on a sample of the points: the image saw them all
-            flat, feats = flat.index_select(0, subset), feats.index_select(0, subset)
-        # one gather of the decoder's features and the input image at each point's pixel;
-        # index_select, not advanced indexing: its backward (index_add) is deterministic on
-        # CPU, while that of x[batch, row, col] (index_put with accumulate) is not.
-        both = torch.cat([x, img], dim=1)
-        pixel = both.permute(0, 2, 3, 1).reshape(-1, both.shape[1]).index_select(0, flat)
-        pix, pixel_img = pixel[:, :x.shape[1]], pixel[:, x.shape[1]:]
-        pts = self.point_mlp(self.point_inputs(feats, pixel_img))
-        return self.fuse(torch.cat([pix, pts], dim=1))
+        return self.fuse(torch.cat([gather_pixels(x, enc.flat), enc.point], dim=1))
+
+    def forward(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int,
+                subset: torch.Tensor | None = None) -> torch.Tensor:
+        return self.decode(self.encode(points, batch, batch_size, subset))
 
 
 class RangeResUNet(RangeUNet):

@@ -80,6 +80,19 @@ class RealNet(nn.Module):
         batch = torch.zeros(len(pts), dtype=torch.long, device=device)
         return self(pts, batch, 1), pts, batch
 
+    @torch.no_grad()
+    def dropout_samples(self, points: torch.Tensor, batch: torch.Tensor, n: int
+                        ) -> list[HeadOutput]:
+        """``n`` outputs of one scan with the bottleneck dropout on (MC-Dropout), everything
+        else in eval mode. The encoder, which has no dropout, runs once."""
+        self.eval()
+        enc = self.backbone.encode(points, batch, 1)
+        self.backbone.bottleneck_dropout.train()
+        try:
+            return [self.head(self.backbone.decode(enc)) for _ in range(n)]
+        finally:
+            self.eval()
+
     def predict_closed(self, out: HeadOutput) -> torch.Tensor:
         """Eq. 9 / Eq. 14: the closed-set class in model ids (closed column c is id c + 1)."""
         return self.logits_closed(out).argmax(1) + 1
