@@ -7,8 +7,8 @@
   time (REAL_1 .. REAL_4), each step from the previous model, with per-class IoU;
 * REAL's ablations (:data:`REAL_ABLATIONS`): a pseudo-label confidence
   threshold (the reference code uses none), the unknown filter on the pseudo
-  labels (off by default), BatchNorm statistics updated during IL (the last
-  two in the full protocol only);
+  labels (off by default), BatchNorm statistics updated during IL (the full
+  protocol only: the quick one keeps to its 8-minute budget);
 * the rendered strip GT | closed-set | open-set | after each IL step.
 
 Models come from :mod:`real_mini.experiments.oseg` (M_c, M_o, the upper
@@ -75,9 +75,7 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
     for method in ("finetune", "feature", "lwf", "real"):
         paths[method] = str(train_or_reuse(cfg(f"il-{method}", ck["open-real"], n,
                                                method=method), force))
-    for name, fields in REAL_ABLATIONS.items():
-        if name != "real_th" and not proto.ablations:
-            continue  # the quick protocol keeps its 10-minute budget
+    for name, fields in REAL_ABLATIONS.items() if proto.ablations else ():
         run = "il-" + name.replace("_", "-")
         paths[name] = str(train_or_reuse(cfg(run, ck["open-real"], n, **fields), force))
     val, test = open_dataset(root, "val"), open_dataset(root, "test")
