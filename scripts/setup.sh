@@ -63,3 +63,23 @@ if [ ! -f "$stamp" ] || [ environment.txt -nt "$stamp" ] || [ pyproject.toml -nt
   .venv/bin/python -m pip install -q --no-deps -e .
   touch "$stamp"
 fi
+
+# matplotlib keeps one font list per user (~/.cache/matplotlib). One written by another
+# matplotlib install can lack the fonts this one bundles (STIX, Computer Modern), and every
+# log-scale axis then prints "findfont: Font family ... not found" into the notebooks.
+# Such a list is removed, and matplotlib writes a new one.
+.venv/bin/python - <<'PY'
+import glob
+import os
+
+import matplotlib
+from matplotlib import font_manager
+
+try:
+    font_manager.findfont("STIXGeneral", fallback_to_default=False)
+except ValueError:
+    for stale in glob.glob(os.path.join(matplotlib.get_cachedir(), "fontlist-*.json")):
+        os.remove(stale)
+        print(f"real-mini: removed the stale matplotlib font list {stale}")
+PY
+.venv/bin/python -c "import matplotlib.font_manager" >/dev/null

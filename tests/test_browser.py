@@ -9,7 +9,9 @@ through Selenium) and runs every cell from the Run menu. In notebook 3 it moves 
 explorer's λ_th and azimuth sliders with the keyboard and drags the distance slider with
 the mouse; in notebook 4 it moves the synthesis view's p_syn slider and clicks its resize
 toggle; in notebook 1 it picks another width in the range-image viewer's dropdown; in
-notebook 6 it moves the discovery playground's eps slider. It checks that the kernel is
+notebook 5 it moves the compare view's λ_th and novel-point sliders and picks another
+model in its "λ_th of" dropdown; in notebook 6 it moves the discovery playground's eps
+slider. It checks that the kernel is
 alive with the widget in its memory, that the image and the text beside it follow every
 move, and that no cell shows an error. Screenshots of a failing run are kept in
 ``test-artifacts/browser/`` (and of the explorer and the synthesis view after the moves of
@@ -40,6 +42,7 @@ NOTEBOOK = "03_redundancy_classifiers.ipynb"  # the explorer
 SYNTHESIS_NOTEBOOK = "04_unknown_synthesis.ipynb"  # the synthesis view
 RANGE_NOTEBOOK = "01_lidar_scenes.ipynb"  # the range-image viewer
 LOOP_NOTEBOOK = "06_open_world_loop.ipynb"  # the discovery playground
+COMPARE_NOTEBOOK = "05_incremental_learning.ipynb"  # the M_c | M_o | M_i compare view
 ARTIFACTS = REPO / "test-artifacts" / "browser"
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
@@ -69,7 +72,7 @@ def lab(tmp_path_factory):
     widgets (they find the repository's samples and checkpoints through the package)."""
     _need_browser()
     root = tmp_path_factory.mktemp("lab")
-    for name in (NOTEBOOK, SYNTHESIS_NOTEBOOK, RANGE_NOTEBOOK, LOOP_NOTEBOOK):
+    for name in (NOTEBOOK, SYNTHESIS_NOTEBOOK, RANGE_NOTEBOOK, LOOP_NOTEBOOK, COMPARE_NOTEBOOK):
         # copies: autosave stays out of the repo
         shutil.copy(REPO / "notebooks" / name, root / name)
     runtime, settings = root / ".runtime", root / ".settings"
@@ -182,7 +185,21 @@ for (const s of box.querySelectorAll('.widget-slider')) {
 return {text: html.find(t => t.includes(arguments[0])) || '', sliders: sliders,
         src: box.querySelector('.widget-image').src};
 """
-CELL_STATE, ERRORS, WIDGET = (q.replace("__SHOWN__", SHOWN) for q in (CELL_STATE, ERRORS, WIDGET))
+COMPARE = """
+const box = [...__SHOWN__.querySelectorAll('.widget-vbox')].find(
+  b => b.querySelectorAll('.widget-image').length > 2 && b.querySelector('.widget-slider'));
+if (!box) return null;
+const sliders = {};
+for (const s of box.querySelectorAll('.widget-slider')) {
+  const label = (s.querySelector('.widget-label') || {}).textContent || '';
+  sliders[label.trim()] = (s.querySelector('.widget-readout') || {}).textContent || '';
+}
+const html = [...box.querySelectorAll('.widget-html-content')].map(e => e.textContent);
+return {text: html.find(t => t.includes('unknown precision')) || '', sliders: sliders,
+        srcs: [...box.querySelectorAll('.widget-image')].map(i => i.src)};
+"""
+CELL_STATE, ERRORS, WIDGET, COMPARE = (q.replace("__SHOWN__", SHOWN)
+                                       for q in (CELL_STATE, ERRORS, WIDGET, COMPARE))
 
 
 def _widget(driver, marker: str) -> dict | None:
@@ -440,6 +457,63 @@ def test_discovery_playground_in_a_real_jupyterlab(lab, browser, request):
         eps, error = said.split()
         assert error == "None" and eps == after["sliders"]["eps (m)"][:len(eps)], said
         assert _js(d, ERRORS) == []
+    except BaseException:
+        _fail_with_screenshot(d, lab, request)
+        raise
+
+
+def test_compare_view_in_a_real_jupyterlab(lab, browser, request):
+    """Notebook 5's M_c | M_o | M_i view: λ_th moves the chosen model's panel, its text and
+    the histogram / PR plot; the novel-point slider moves the star in every panel and the
+    class-probability bars; the "λ_th of" dropdown hands the slider to another model."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+    from selenium.webdriver.support.ui import Select
+
+    d = browser
+    try:
+        _run_all(d, lab, COMPARE_NOTEBOOK)
+        view = lambda: _js(d, COMPARE)  # noqa: E731
+        before = _wait(view, 30, "the compare view")
+        assert "M_i" in before["text"] and len(before["srcs"]) == 4, before  # 3 panels + plots
+        renders0 = int(_kernel_says(lab, "print(cv.renders)", COMPARE_NOTEBOOK))
+
+        _move(d, "λ_th", Keys.ARROW_LEFT, 5)  # the slider belongs to M_i (the last model)
+        moved = _wait(lambda: (e := view())["text"] != before["text"] and e, 60,
+                      "the text to follow λ_th", d)
+        assert moved["sliders"]["λ_th"] != before["sliders"]["λ_th"]
+        moved = _wait(lambda: (e := view())["srcs"][2] != before["srcs"][2]
+                      and e["srcs"][3] != before["srcs"][3] and e, 60,
+                      "M_i's panel and the plots to follow λ_th", d)
+        assert moved["srcs"][:2] == before["srcs"][:2]  # M_c and M_o keep their λ_th
+        _wait(lambda: f"(λ_th {view()['sliders']['λ_th']})" in view()["text"], 60,
+              "the text of the last λ_th value", d)
+        shown = view()
+
+        _move(d, "novel point", Keys.ARROW_RIGHT, 3)
+        _wait(lambda: all(a != b for a, b in zip(view()["srcs"], shown["srcs"], strict=True)),
+              60, "every panel (the star) and the probability bars to follow the point", d)
+
+        (which,) = [b for b in d.find_elements(By.CSS_SELECTOR, ".widget-dropdown")
+                    if b.text.strip().startswith("λ_th of")]
+        d.execute_script("arguments[0].scrollIntoView({block: 'center'})", which)
+        Select(which.find_element(By.TAG_NAME, "select")).select_by_visible_text("M_c")
+        m_c = float(_kernel_says(lab, "print(f\"{cv.thresholds['M_c']:.2f}\")",
+                                 COMPARE_NOTEBOOK))
+        _wait(lambda: view()["sliders"]["λ_th"] == f"{m_c:.2f}", 60,
+              "the slider to show M_c's λ_th", d)
+        time.sleep(2)
+        _no_dead_kernel(d)
+
+        said = _kernel_says(lab, "cv.wait(); print(cv.renders, cv.error, cv.model.value, "
+                                 "f\"{cv.thresholds['M_i']:.2f}\", cv.point.value)",
+                            COMPARE_NOTEBOOK)
+        renders, error, model, th_i, point = said.split()
+        assert int(renders) > renders0 and error == "None" and model == "M_c", said
+        assert f"(λ_th {th_i})" in view()["text"] and point == "3", (said, view())
+        assert _js(d, ERRORS) == []
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        d.save_screenshot(str(ARTIFACTS / "compare_after_moves.png"))
     except BaseException:
         _fail_with_screenshot(d, lab, request)
         raise
