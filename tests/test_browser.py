@@ -3,7 +3,8 @@
 nbval runs the notebooks' cells in one thread and calls widget callbacks from code, so it
 cannot see what only a person's browser causes: widget messages handled on the kernel's
 other threads, many slider values in a row. This test starts JupyterLab on loopback
-(a free port, a token, temporary runtime and settings folders), opens copies of the
+(a free port, a token, temporary runtime, settings and
+workspace folders: no tab of an earlier run is reopened), opens copies of the
 notebooks with widgets in headless Chromium (Debian's chromium and chromium-driver, driven
 through Selenium) and runs every cell from the Run menu. In notebook 3 it moves the
 explorer's λ_th and azimuth sliders with the keyboard and drags the distance slider with
@@ -23,6 +24,7 @@ is a failure.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -92,7 +94,8 @@ def lab(tmp_path_factory):
     proc = subprocess.Popen(
         [sys.executable, "-m", "jupyter", "lab", "--no-browser", "--ip", "127.0.0.1",
          "--port", str(port), "--ServerApp.port_retries=0", f"--IdentityProvider.token={token}",
-         f"--ServerApp.root_dir={root}", "--allow-root"],
+         f"--ServerApp.root_dir={root}", f"--LabApp.workspaces_dir={root / '.workspaces'}",
+         "--allow-root"],
         env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
     )
     base = f"http://127.0.0.1:{port}"
@@ -307,19 +310,28 @@ def _run_all(d, lab, notebook: str) -> None:
     _wait(finished, 900, f"every cell of {notebook} to run", d)
 
 
-def _fail_with_screenshot(d, lab, request) -> None:
-    ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    shot = ARTIFACTS / f"{request.node.name}.png"
-    d.save_screenshot(str(shot))
-    shutil.copy(lab["log"], ARTIFACTS / "lab.log")
-    print(f"screenshot of the failing page: {shot}")
+@contextlib.contextmanager
+def _kept_on_failure(d, lab, request, diagnose=None):
+    """The body of a browser test; when it fails, print what ``diagnose`` finds, then keep a
+    screenshot of the page and JupyterLab's log in ``test-artifacts/browser/``."""
+    try:
+        yield
+    except BaseException:
+        if diagnose is not None:
+            diagnose()
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        shot = ARTIFACTS / f"{request.node.name}.png"
+        d.save_screenshot(str(shot))
+        shutil.copy(lab["log"], ARTIFACTS / "lab.log")
+        print(f"screenshot of the failing page: {shot}")
+        raise
 
 
 def test_sliders_of_the_explorer_in_a_real_jupyterlab(lab, browser, request):
     from selenium.webdriver.common.keys import Keys
 
     d = browser
-    try:
+    with _kept_on_failure(d, lab, request):
         _run_all(d, lab, NOTEBOOK)
         before = _wait(lambda: _explorer(d), 30, "the explorer to appear")
         assert "precision" in before["text"], before
@@ -362,9 +374,6 @@ def test_sliders_of_the_explorer_in_a_real_jupyterlab(lab, browser, request):
         assert _js(d, ERRORS) == []
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         d.save_screenshot(str(ARTIFACTS / "explorer_after_moves.png"))  # to look at
-    except BaseException:
-        _fail_with_screenshot(d, lab, request)
-        raise
 
 
 def test_synthesis_view_in_a_real_jupyterlab(lab, browser, request):
@@ -372,7 +381,17 @@ def test_synthesis_view_in_a_real_jupyterlab(lab, browser, request):
     from selenium.webdriver.common.keys import Keys
 
     d = browser
-    try:
+
+    def diagnose() -> None:
+        print("widget on the page:", _widget(d, ""))
+        try:
+            print("in the kernel:", _kernel_says(
+                lab, "print(sv.error, sv.renders, sv.p_syn.value, sv.mode.value)",
+                SYNTHESIS_NOTEBOOK))
+        except Exception as exc:  # the kernel is gone: that is the failure
+            print("kernel did not answer:", exc)
+
+    with _kept_on_failure(d, lab, request, diagnose):
         _run_all(d, lab, SYNTHESIS_NOTEBOOK)
         before = _wait(lambda: _widget(d, "resized"), 30, "the synthesis view to appear")
         assert "resized" in before["text"], before
@@ -406,16 +425,6 @@ def test_synthesis_view_in_a_real_jupyterlab(lab, browser, request):
         assert _js(d, ERRORS) == []
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         d.save_screenshot(str(ARTIFACTS / "synthesis_after_moves.png"))
-    except BaseException:
-        print("widget on the page:", _widget(d, ""))
-        try:
-            print("in the kernel:", _kernel_says(
-                lab, "print(sv.error, sv.renders, sv.p_syn.value, sv.mode.value)",
-                SYNTHESIS_NOTEBOOK))
-        except Exception as exc:  # the kernel is gone: that is the failure
-            print("kernel did not answer:", exc)
-        _fail_with_screenshot(d, lab, request)
-        raise
 
 
 def test_range_image_viewer_in_a_real_jupyterlab(lab, browser, request):
@@ -423,7 +432,7 @@ def test_range_image_viewer_in_a_real_jupyterlab(lab, browser, request):
     from selenium.webdriver.support.ui import Select
 
     d = browser
-    try:
+    with _kept_on_failure(d, lab, request):
         _run_all(d, lab, RANGE_NOTEBOOK)
         before = _wait(lambda: _widget(d, "pixels for"), 30, "the range-image viewer")
         (columns,) = [b for b in d.find_elements(By.CSS_SELECTOR, ".widget-dropdown")
@@ -436,16 +445,13 @@ def test_range_image_viewer_in_a_real_jupyterlab(lab, browser, request):
         said = _kernel_says(lab, "rv.wait(); print(rv.width.value, rv.error)", RANGE_NOTEBOOK)
         assert said.split() == ["2048", "None"], said
         assert _js(d, ERRORS) == []
-    except BaseException:
-        _fail_with_screenshot(d, lab, request)
-        raise
 
 
 def test_discovery_playground_in_a_real_jupyterlab(lab, browser, request):
     from selenium.webdriver.common.keys import Keys
 
     d = browser
-    try:
+    with _kept_on_failure(d, lab, request):
         _run_all(d, lab, LOOP_NOTEBOOK)
         before = _wait(lambda: _widget(d, "flagged points"), 30, "the discovery playground")
         _move(d, "eps (m)", Keys.ARROW_RIGHT, 8)
@@ -457,9 +463,6 @@ def test_discovery_playground_in_a_real_jupyterlab(lab, browser, request):
         eps, error = said.split()
         assert error == "None" and eps == after["sliders"]["eps (m)"][:len(eps)], said
         assert _js(d, ERRORS) == []
-    except BaseException:
-        _fail_with_screenshot(d, lab, request)
-        raise
 
 
 def test_compare_view_in_a_real_jupyterlab(lab, browser, request):
@@ -471,7 +474,7 @@ def test_compare_view_in_a_real_jupyterlab(lab, browser, request):
     from selenium.webdriver.support.ui import Select
 
     d = browser
-    try:
+    with _kept_on_failure(d, lab, request):
         _run_all(d, lab, COMPARE_NOTEBOOK)
         view = lambda: _js(d, COMPARE)  # noqa: E731
         before = _wait(view, 30, "the compare view")
@@ -514,6 +517,3 @@ def test_compare_view_in_a_real_jupyterlab(lab, browser, request):
         assert _js(d, ERRORS) == []
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         d.save_screenshot(str(ARTIFACTS / "compare_after_moves.png"))
-    except BaseException:
-        _fail_with_screenshot(d, lab, request)
-        raise

@@ -56,19 +56,19 @@ def shipped_models(oseg: dict, il: dict) -> dict[str, str]:
     return models
 
 
-def save_half(source: str | Path, target: str | Path) -> None:
-    """Write ``source``'s checkpoint to ``target`` with its float weights in float16."""
-    payload = read_checkpoint(source)
-    payload["state_dict"] = {k: v.half() if v.is_floating_point() else v
-                             for k, v in payload["state_dict"].items()}
+def save_half(payload: dict, target: str | Path) -> None:
+    """Write a checkpoint's payload (:func:`read_checkpoint`) to ``target`` with its float
+    weights in float16."""
+    half = {k: v.half() if v.is_floating_point() else v for k, v in payload["state_dict"].items()}
     with atomic_path(target) as tmp:
-        torch.save(payload, tmp)
+        torch.save({**payload, "state_dict": half}, tmp)
 
 
-def training_record(checkpoint: str | Path) -> dict:
-    """How a checkpoint was trained, for the course's model cards: its stage's epochs and
-    the number of training scans (counted while its data set is still there)."""
-    payload = read_checkpoint(checkpoint)
+def training_record(checkpoint: str | Path | dict) -> dict:
+    """How a checkpoint (a path, or its payload) was trained, for the course's model cards:
+    its stage's epochs and the number of training scans (counted while its data set is still
+    there)."""
+    payload = checkpoint if isinstance(checkpoint, dict) else read_checkpoint(checkpoint)
     cfg = payload["train_config"]
     data = Path(cfg["data"])
     return {"epochs": cfg["epochs"], "method": cfg["method"], "step": cfg["step"],
@@ -88,10 +88,11 @@ def ship(checkpoints: dict[str, str], world: str, dest: str | Path, seed: int = 
     data = check_world(world, dest / ".check" / world, seed)
     record = {}
     for name, path in checkpoints.items():
-        target = dest / f"{world}_{name}.pt"
-        save_half(path, target)
+        target, payload = dest / f"{world}_{name}.pt", read_checkpoint(path)
+        save_half(payload, target)
+        # the metrics of the written file: what a user who loads it reproduces
         record[target.name] = {**shipped_metrics(target, world, data),
-                               "trained": training_record(path)}
+                               "trained": training_record(payload)}
     shutil.rmtree(dest / ".check", ignore_errors=True)
     write_json_atomic(dest / f"{world}_metrics.json",
                       {"world": world, "seed": seed, "test_scans": CHECK_SCANS, "models": record})
@@ -122,7 +123,7 @@ def ship_real(results: str | Path, dest: str | Path, force: bool = False) -> lis
     if there and not force:
         raise ConfigError(f"{dest} already holds {', '.join(there)}; pass --force to replace them")
     for target, source in targets.items():
-        save_half(source, target)
+        save_half(read_checkpoint(source), target)
     write_bytes_atomic(dest / "semantickitti_mini_LICENCE.md", REAL_LICENCE.encode())
     return list(targets)
 
