@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 from real_mini.data.dataset import LidarDataset, model_labels, most_novel_scan, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.generate import generate_world
-from real_mini.data.taxonomy import UNKNOWN, Split, get_split
+from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split, get_split
 from real_mini.errors import ConfigError, ResumeMismatch
 from real_mini.evaluation.evaluate import (
     collect,
@@ -265,10 +265,18 @@ def comparison_figure(m_c, m_o, scan, split: Split, thresholds: dict[str, float]
     msp = predict_scan(m_c, scan, "msp", split.num_old, device)
     real = predict_scan(m_o, scan, "real", split.num_old, device)
     th_msp, th_real = thresholds["msp"], thresholds["real"]
-    labels = [gt, msp["pred"], predict_open(msp["pred"], msp["score"], th_msp),
-              predict_open(real["pred"], real["score"], th_real)]
+    open_msp = predict_open(msp["pred"], msp["score"], th_msp)
+    open_real = predict_open(real["pred"], real["score"], th_real)
+    novel, old = gt == UNKNOWN, (gt != UNKNOWN) & (gt != IGNORE)
+
+    def flags(pred: np.ndarray) -> str:  # what the panel shows, in numbers
+        return (f"flags {np.mean(pred[novel] == UNKNOWN):.0%} of the novel points, "
+                f"{np.mean(pred[old] == UNKNOWN):.0%} of the others")
+
+    labels = [gt, msp["pred"], open_msp, open_real]
     titles = ["ground truth (novel = unknown, pink)", "closed-set M_c",
-              f"MSP open-set (λ_th={th_msp:.2f})", f"REAL open-set M_o (λ_th={th_real:.2f})"]
+              f"MSP open-set (λ_th={th_msp:.2f})\n{flags(open_msp)}",
+              f"REAL open-set M_o (λ_th={th_real:.2f})\n{flags(open_real)}"]
     return prediction_panels(scan.xyz, labels, titles, split)
 
 

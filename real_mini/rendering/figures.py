@@ -68,7 +68,8 @@ def panels(
     if panel_legends is not None and (len(panel_legends) != n or nrows != 1 or legend):
         raise ValueError("panel_legends needs one legend per panel, one row, no legend")
     aspect = max(im.shape[0] / im.shape[1] for im in images)
-    title_in = 0.35 if any(titles) else 0.05
+    lines = max(t.count("\n") + 1 for t in titles)
+    title_in = 0.35 + 0.2 * (lines - 1) if any(titles) else 0.05
     leg_cols = 1
     if legend:  # balanced rows of at most 4 entries per panel
         max_cols = 4 * ncols

@@ -78,11 +78,24 @@ def prediction_colors(labels: np.ndarray, split: Split, dim: float = 0.5) -> np.
 
 def focus_camera(xyz: np.ndarray, mask: np.ndarray, distance: float = 24.0,
                  elevation: float = 32.0) -> Camera:
-    """Orbit camera on the sensor's side of the masked object (or a chase view if none)."""
+    """Orbit camera on the masked object, on the sensor's side (or a chase view if none).
+
+    An elongated object (a bus, a trailer: the horizontal spread of its points along one
+    axis at least twice that across it) is seen across its long axis, from the side that
+    faces the sensor, so it shows its length instead of its end.
+    """
     if not mask.any():
         return Camera.chase()
-    c = xyz[mask].mean(0)
-    azimuth = math.degrees(math.atan2(-c[1], -c[0]))
+    pts = xyz[mask]
+    c = pts.mean(0)
+    to_sensor = -c[:2] / max(float(np.linalg.norm(c[:2])), 1e-6)
+    view = to_sensor
+    if len(pts) >= 3:
+        spread, axes = np.linalg.eigh(np.cov((pts[:, :2] - c[:2]).T))
+        if spread[1] > 4.0 * spread[0]:  # variances: the std. deviations differ twofold
+            across = np.array([-axes[1, 1], axes[0, 1]])
+            view = across if across @ to_sensor >= 0 else -across
+    azimuth = math.degrees(math.atan2(view[1], view[0]))
     return Camera.orbit(azimuth, elevation, distance, center=(float(c[0]), float(c[1]),
                                                               float(c[2])))
 
