@@ -24,15 +24,31 @@ def _generate(a: argparse.Namespace) -> None:
 
 def _stats(a: argparse.Namespace) -> None:
     from real_mini.data.dataset import open_dataset
-    from real_mini.data.realism import load_real_scans, realism_table, scan_stats
+    from real_mini.data.realism import (
+        class_profile_table,
+        class_profiles,
+        load_real_scans,
+        realism_table,
+        scan_stats,
+    )
 
     data = open_dataset(a.data, a.split)
-    n = min(a.scans, len(data))
-    synthetic = [scan_stats(data[i], data.taxonomy) for i in range(n)]
-    real = [scan_stats(s, data.taxonomy) for s in load_real_scans(Path(a.real) if a.real else None)]
+    scans = [data[i] for i in range(min(a.scans, len(data)))]
+    if a.real_split:  # a split of a data set root with an index (realmini_index.json)
+        if not a.real:
+            raise ConfigError("--real-split needs --real ROOT")
+        real_data = open_dataset(a.real, a.real_split)
+        real = [real_data[i] for i in range(len(real_data))]
+    else:
+        real = load_real_scans(Path(a.real) if a.real else None)
     if not real:
         print("(no real scans found: pass --real DIR with a SemanticKITTI root)", file=sys.stderr)
-    table = realism_table(synthetic, real)
+    if a.per_class:
+        table = class_profile_table(class_profiles(scans, data.taxonomy),
+                                    class_profiles(real, data.taxonomy))
+    else:
+        table = realism_table([scan_stats(s, data.taxonomy) for s in scans],
+                              [scan_stats(s, data.taxonomy) for s in real])
     print(table)
     if a.out:
         from real_mini.data.formats import write_bytes_atomic
@@ -178,6 +194,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--split", default="train")
     s.add_argument("--scans", type=int, default=10)
     s.add_argument("--real", default=None, help="SemanticKITTI root (default: shared/real_scans)")
+    s.add_argument("--real-split", default=None,
+                   help="read this split of --real (a root with a realmini_index.json) "
+                        "instead of every scan below it")
+    s.add_argument("--per-class", action="store_true",
+                   help="per-class range, height, remission and points per object instead "
+                        "of the marginal statistics")
     s.add_argument("--out", default=None, help="also write the Markdown table here")
     s.set_defaults(func=_stats)
 

@@ -85,3 +85,30 @@ def test_real_scans_compare_with_synthetic(synthetic) -> None:
     for st in rs + ss:
         assert st["range_hist"][:3].sum() > 0.8  # most points within 40 m
     assert "| % road |" in realism_table(ss, rs)
+
+
+def test_class_profiles_on_a_hand_made_scan() -> None:
+    """Road: 300 points on the ground from 5 to 35 m; two cars: one of 40 points centred at
+    15 m (inside the 10-20 m band) and one of 25 at 30 m (outside it)."""
+    from real_mini.data.realism import class_profile_table, class_profiles
+
+    road_id = 40  # SemanticKITTI raw ids
+    car_id = 10
+    x = np.linspace(5.0, 35.0, 300)
+    road = np.c_[x, np.zeros(300), np.full(300, -1.7), np.full(300, 0.3)]
+    car1 = np.c_[np.full(40, 15.0), np.linspace(-1, 1, 40), np.full(40, -0.5), np.full(40, 0.6)]
+    car2 = np.c_[np.full(25, 30.0), np.linspace(-1, 1, 25), np.full(25, -0.5), np.full(25, 0.6)]
+    pts = np.concatenate([road, car1, car2]).astype(np.float32)
+    sem = np.r_[np.full(300, road_id), np.full(65, car_id)].astype(np.uint32)
+    inst = np.r_[np.zeros(300), np.full(40, 1), np.full(25, 2)].astype(np.uint32)
+    prof = class_profiles([Scan(points=pts, semantic=sem, instance=inst)], SEMANTIC_KITTI)
+    assert set(prof) == {"road", "car"}
+    assert prof["road"]["share"] == pytest.approx(300 / 365)
+    assert prof["road"]["z"][1] == pytest.approx(-1.7) and prof["road"]["range"][1] == \
+        pytest.approx(20.0, abs=0.1)
+    assert prof["road"]["objects"] == 0 and prof["road"]["object_points"] is None  # stuff
+    assert prof["car"]["objects"] == 1 and prof["car"]["object_points"] == 40
+    assert prof["car"]["remission"] == pytest.approx(0.6)
+    table = class_profile_table(prof, prof).splitlines()
+    assert len(table) == 4 and table[3].startswith("| road |")  # rows in taxonomy order
+    assert table[2].startswith("| car |") and table[2].endswith("| 40 (1) / 40 (1) |")

@@ -130,3 +130,83 @@ def realism_table(synthetic_stats: list[dict], real_stats: list[dict]) -> str:
             b = f"{real[key]:.0f}" if key in real else "-"
         lines.append(f"| {key} | {a} | {b} |")
     return "\n".join(lines)
+
+
+#: points per object are compared for objects whose centre lies in this range band (m)
+OBJECT_BAND = (10.0, 20.0)
+
+
+def class_profiles(scans: list[Scan], taxonomy: Taxonomy, min_points: int = 5) -> dict:
+    """Per training class, over ``scans``: the share of the labelled points, the horizontal
+    range and the height (z in the sensor frame) at the 10th / 50th / 90th percentile, the
+    median remission, and the median point count of the objects whose centre lies in
+    :data:`OBJECT_BAND` (objects = instance ids with at least ``min_points`` points; stuff
+    has none).
+
+    What the marginal table of :func:`realism_table` cannot show: whether a class sits at
+    the right distance and height, reflects like its real counterpart, and is sampled as
+    densely as a real object of its size.
+    """
+    lut = taxonomy.lut()
+    per = {name: {"xyz": [], "rem": [], "objects": []} for name in taxonomy.class_names}
+    total = 0
+    for scan in scans:
+        if scan.semantic is None:
+            continue
+        sem = np.asarray(scan.semantic, dtype=np.int64)
+        tid = np.where(sem < len(lut), lut[np.minimum(sem, len(lut) - 1)], 0)
+        total += int((tid > 0).sum())
+        inst = (np.zeros(len(sem), np.int64) if scan.instance is None
+                else np.asarray(scan.instance, dtype=np.int64))
+        for c in np.unique(tid[tid > 0]):
+            name = taxonomy.class_names[c - 1]
+            m = tid == c
+            per[name]["xyz"].append(scan.xyz[m])
+            per[name]["rem"].append(scan.remission[m])
+            ids, counts = np.unique(inst[m], return_counts=True)
+            for i, n in zip(ids, counts, strict=True):
+                if i == 0 or n < min_points:
+                    continue
+                centre = scan.xyz[m][inst[m] == i].mean(0)
+                if OBJECT_BAND[0] <= np.linalg.norm(centre[:2]) < OBJECT_BAND[1]:
+                    per[name]["objects"].append(int(n))
+    out = {}
+    for name, d in per.items():
+        if not d["xyz"]:
+            continue
+        xyz, rem = np.concatenate(d["xyz"]), np.concatenate(d["rem"])
+        rng = np.linalg.norm(xyz[:, :2], axis=1)
+        out[name] = {
+            "share": len(xyz) / max(total, 1),
+            "range": np.percentile(rng, [10, 50, 90]).tolist(),
+            "z": np.percentile(xyz[:, 2], [10, 50, 90]).tolist(),
+            "remission": float(np.median(rem)),
+            "objects": len(d["objects"]),
+            "object_points": float(np.median(d["objects"])) if d["objects"] else None,
+        }
+    return out
+
+
+def class_profile_table(synthetic: dict, real: dict) -> str:
+    """Markdown: one row per class present in both profiles, each cell "synthetic / real"
+    (percentile triples "synthetic ‖ real")."""
+    lo, hi = (f"{v:g}" for v in OBJECT_BAND)
+    lines = ["| class | % of labelled points | horizontal range p10 / p50 / p90 (m) "
+             "| z p10 / p50 / p90 (m) "
+             f"| median remission | points per object at {lo}-{hi} m (objects) |",
+             "|---|---|---|---|---|---|"]
+
+    def trio(v: list[float]) -> str:
+        return " / ".join(f"{x:.1f}" for x in v)
+
+    def objects(p: dict) -> str:
+        return "–" if p["object_points"] is None else f"{p['object_points']:.0f} ({p['objects']})"
+
+    for name in (n for n in synthetic if n in real):
+        s, r = synthetic[name], real[name]
+        lines.append(f"| {name} | {100 * s['share']:.1f} / {100 * r['share']:.1f} "
+                     f"| {trio(s['range'])} ‖ {trio(r['range'])} "
+                     f"| {trio(s['z'])} ‖ {trio(r['z'])} "
+                     f"| {s['remission']:.2f} / {r['remission']:.2f} "
+                     f"| {objects(s)} / {objects(r)} |")
+    return "\n".join(lines)
