@@ -2,21 +2,20 @@
 
 nbval runs the notebooks' cells in one thread and calls widget callbacks from code, so it
 cannot see what only a person's browser causes: widget messages handled on the kernel's
-other threads, many slider values in a row. This test starts JupyterLab on loopback
-(a free port, a token, temporary runtime, settings and
-workspace folders: no tab of an earlier run is reopened), opens copies of the
-notebooks with widgets in headless Chromium (Debian's chromium and chromium-driver, driven
-through Selenium) and runs every cell from the Run menu. In notebook 3 it moves the
-explorer's λ_th and azimuth sliders with the keyboard and drags the distance slider with
-the mouse; in notebook 4 it moves the synthesis view's p_syn slider and clicks its resize
-toggle; in notebook 1 it picks another width in the range-image viewer's dropdown; in
-notebook 5 it moves the compare view's λ_th and novel-point sliders and picks another
-model in its "λ_th of" dropdown; in notebook 6 it moves the discovery playground's eps
-slider. It checks that the kernel is
-alive with the widget in its memory, that the image and the text beside it follow every
-move, and that no cell shows an error. Screenshots of a failing run are kept in
-``test-artifacts/browser/`` (and of the explorer and the synthesis view after the moves of
-a passing one).
+other threads, many slider values in a row. This test starts JupyterLab on loopback (a
+free port, a token, temporary runtime, settings and workspace folders: no tab of an
+earlier run is reopened), opens copies of the notebooks with widgets in headless Chromium
+(Debian's chromium and chromium-driver, driven through Selenium) and runs every cell from
+the Run menu. In notebook 3 it moves the explorer's λ_th and azimuth sliders with the
+keyboard and drags the distance slider with the mouse; in notebook 4 it moves the
+synthesis view's p_syn slider and clicks its resize toggle; in notebook 1 it picks another
+width in the range-image viewer's dropdown; in notebook 5 it moves the compare view's λ_th
+and novel-point sliders and picks another model in its "λ_th of" dropdown; in notebook 6
+it moves the discovery playground's eps slider. It checks that the kernel is alive with
+the widget in its memory, that the image and the text beside it follow every move, and
+that no cell shows an error. Screenshots of a failing run are kept in
+``test-artifacts/browser/`` (and of the explorer, the synthesis view and the compare view
+after the moves of a passing one).
 
 It skips only where no Chromium can be installed; under CI (``CI`` set) a missing browser
 is a failure.

@@ -84,7 +84,8 @@ def _mc_dropout(s: ScanOutput) -> torch.Tensor:
         torch.manual_seed(MC_SEED)
         probs = torch.stack([F.softmax(model.logits_closed(out), 1)
                              for out in model.dropout_samples(s.points, s.batch, MC_SAMPLES)])
-    # two passes, not Tensor.var: its one-pass kernel took 0.4 s on a (5, 120k, 18) stack
+    # two passes, not Tensor.var, whose kernel is far slower on a (5, N, C) stack
+    # (docs/decisions.md, "evaluation cost")
     return ((probs - probs.mean(0)) ** 2).mean(0).mean(1)
 
 

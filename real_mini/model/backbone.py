@@ -79,9 +79,9 @@ def gather_pixels(image: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
     """(n, C) channels of a (B, C, H, W) image at the flat pixel indices ``flat``
     (``(b * H + row) * W + col``).
 
-    The gather runs along the pixels of a channel-major (C, B*H*W) view: a (B*H*W, C)
-    permuted view has strided rows, and gathering those took 11 ms for a 120k-point
-    scan against 2 ms here. index_select, not advanced indexing: its backward
+    The gather runs along the pixels of a channel-major (C, B*H*W) view: the rows of a
+    (B*H*W, C) permuted view are strided, and gathering them is several times slower
+    (docs/decisions.md, "evaluation cost"). index_select, not advanced indexing: its backward
     (index_add) is deterministic on CPU, while that of ``image[b, :, row, col]``
     (index_put with accumulate) is not.
     """
