@@ -56,7 +56,8 @@ class Protocol:
     lovasz: float = 0.0
     # M_o's recipe per world where it differs from the paper's (TrainConfig fields: λ_syn,
     # p_syn, synthesis): picked on val as the highest val AUROC whose val mIoU_old stays
-    # within 1 point of M_c's (docs/decisions.md, "OSeg recipe per world")
+    # within the protocol's goal of M_c's, 1 point in the full protocol and 3 in the quick
+    # one (docs/decisions.md, "OSeg recipe per world")
     recipe: dict[str, dict] = field(default_factory=dict)
     # the upper bound of Tab. 1: left out where the train scans hold no novel point
     upper: bool = True
@@ -70,7 +71,8 @@ SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
 DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
-                      il_epochs=3, il_head_lr_scale=30.0),
+                      il_epochs=3, il_head_lr_scale=30.0,
+                      recipe={"kitti": {"lambda_syn": 0.5}, "nuscenes": {"synthesis": "ground"}}),
     # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("M_c loss",
     # "IL schedule", "Lovász in the fine-tuning stages"); the train scans do not depend on
     # the val / test counts, so the trained models do not either
