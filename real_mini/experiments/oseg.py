@@ -24,7 +24,7 @@ from real_mini.data.generate import generate_world
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split, get_split
 from real_mini.errors import ConfigError, ResumeMismatch
 from real_mini.evaluation.evaluate import (
-    collect,
+    collect_methods,
     evaluate_methods,
     predict_open,
     predict_scan,
@@ -231,12 +231,12 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
     # the baselines and REAL, then the upper bound as the reference curve
     scored = sorted((m for m, s in SCORES.items() if s.has_score and paths[s.model]),
                     key=lambda m: SCORES[m].model == "upper")
-    if collected is None:
+    if collected is None:  # one pass per model over the test scans, for all its scores
         collected = {}
-        for method in scored:
-            model = {"closed": m_c, "open": m_o}.get(SCORES[method].model)
-            model = model or load_checkpoint(paths[SCORES[method].model])[0]
-            collected[method] = collect(model, test, split, method, device)
+        for kind in dict.fromkeys(SCORES[m].model for m in scored):
+            model = {"closed": m_c, "open": m_o}.get(kind) or load_checkpoint(paths[kind])[0]
+            methods = [m for m in scored if SCORES[m].model == kind]
+            collected |= collect_methods(model, test, split, methods, device)
     scores = {m: _subsample(collected[m]) for m in scored}
     written = [save_png(score_histograms({"msp": scores["msp"], "real": scores["real"]}),
                         figs / f"fig3_scores_{world}.png"),

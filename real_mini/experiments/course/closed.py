@@ -9,7 +9,7 @@ from matplotlib.figure import Figure
 from real_mini.data.dataset import LidarDataset, model_labels
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import UNKNOWN, Split
-from real_mini.evaluation.evaluate import collect, pick_model_threshold, predict_scan
+from real_mini.evaluation.evaluate import collect_methods, pick_model_threshold, predict_scan
 from real_mini.evaluation.metrics import open_set_metrics
 from real_mini.experiments.course.common import (
     RENDER_SIZE,
@@ -66,10 +66,11 @@ def method_scores(models: dict[str, RealNet], data: LidarDataset, split: Split,
     """Per method (``msp``, ``maxlogit``, ``mcdropout``, ``real``...): (is_unknown, score)."""
     torch.manual_seed(0)  # MC-Dropout draws dropout masks
     out = {}
-    for method, model in models.items():
-        c = collect(model, data, split, method, desc=method)
-        out[method] = (c.target == UNKNOWN, c.score)
-    return out
+    for model in {id(m): m for m in models.values()}.values():  # one pass per model
+        methods = [name for name, m in models.items() if m is model]
+        for method, c in collect_methods(model, data, split, methods, desc="scores").items():
+            out[method] = (c.target == UNKNOWN, c.score)
+    return {method: out[method] for method in models}
 
 
 def score_table(scores: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, dict]:

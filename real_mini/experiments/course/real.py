@@ -54,6 +54,7 @@ def open_vs_closed_figure(m_c: RealNet, m_o: RealNet, scan: Scan, thresholds: di
 
     return comparison_figure(m_c, m_o, scan, get_split("kitti"), thresholds)
 
+
 def real_model_card(path: str | Path):
     """The model card of a model trained on the real scans (see :func:`model_card`)."""
     from IPython.display import Markdown
