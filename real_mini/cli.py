@@ -90,7 +90,7 @@ def _train(a: argparse.Namespace) -> None:
     from real_mini.training.trainer import TrainConfig, train
 
     base = json.loads(Path(a.config).read_text()) if a.config else {}
-    flags = {k: v for k, v in vars(a).items() if k in TrainConfig.__dataclass_fields__
+    flags = {k: v for k, v in vars(a).items() if k in TrainConfig.flags()
              and v is not None}
     if not a.resume:
         flags.pop("resume", None)

@@ -184,7 +184,7 @@ def test_kill_and_resume_for_real(tiny_world, tmp_path):
 
     from real_mini.errors import CheckpointError
     from real_mini.model.network import read_checkpoint
-    from real_mini.training.trainer import TrainConfig, train
+    from real_mini.training.trainer import Runtime, TrainConfig, train
 
     cfg = tmp_path / "small.json"
     cfg.write_text(json.dumps({"model": SMALL, "max_scans": 2}))
@@ -214,7 +214,8 @@ def test_kill_and_resume_for_real(tiny_world, tmp_path):
     try:
         assert main(_train_args(tiny_world, killed, cfg, "--resume")[3:]) == 0
         train(TrainConfig(stage="closed", data=str(tiny_world), out=str(straight), epochs=3,
-                          seed=1, batch_size=1, threads=1, max_scans=2, model=SMALL))
+                          seed=1, batch_size=1, max_scans=2, model=SMALL,
+                          runtime=Runtime(threads=1)))
     finally:
         torch.set_num_threads(threads)
 
@@ -248,7 +249,8 @@ def test_truncated_last_pt_on_resume_is_one_line(tiny_world, tmp_path, capsys):
 # ------------------------------------------------------------------ config types
 @pytest.mark.parametrize("bad", [{"epochs": "ten"}, {"lr": "fast"}, {"augment": "yes"},
                                  {"epochs": 2.5}, {"model": [8, 16]}, {"max_scans": True},
-                                 {"seed": None}])
+                                 {"seed": None}, {"step": "2"}, {"p_syn": "half"},
+                                 {"threads": 1.5}, {"il": {"step": 2}}])
 def test_wrong_config_type_is_a_one_line_config_error(tiny_world, tmp_path, capsys, bad):
     from real_mini.training.trainer import TrainConfig
 
@@ -269,7 +271,33 @@ def test_right_config_types_still_pass():
 
     cfg = TrainConfig.from_dict({"stage": "closed", "data": "d", "out": "o", "lr": 1,
                                  "max_scans": None, "model": SMALL, "threads": 2})
-    assert cfg.lr == 1 and cfg.model == SMALL
+    assert cfg.lr == 1 and cfg.model == SMALL and cfg.runtime.threads == 2
+
+
+def test_flat_fields_and_groups_are_one_config():
+    """The flat vocabulary (CLI, JSON, train_config.json) and the grouped object agree."""
+    from real_mini.training import runs
+    from real_mini.training.trainer import Incremental, Runtime, Synthesis, TrainConfig
+
+    grouped = TrainConfig(stage="incremental", data="d", out="o", init="m.pt",
+                          syn=Synthesis(mode="ground", min_points=5),
+                          il=Incremental(step=2, method="lwf", lwf_weight=3.0),
+                          runtime=Runtime(threads=1))
+    flat = grouped.to_dict()
+    assert flat["synthesis"] == "ground" and flat["step"] == 2 and flat["threads"] == 1
+    assert flat["p_syn"] == 0.2  # resolved for the stage, so the round trip keeps it
+    assert TrainConfig.from_dict(flat) == grouped
+    assert TrainConfig.from_dict(json.loads(json.dumps(flat))) == grouped
+    # where and how fast it trains is not in the run key; what it learns is
+    assert set(flat) - set(runs.effective_config(grouped)) == {"out", "device", "threads",
+                                                                 "resume"}
+    assert grouped.updated(threads=2, resume=True).runtime == Runtime(threads=2, resume=True)
+    assert runs.effective_config(grouped.updated(device="cuda")) == runs.effective_config(grouped)
+    assert runs.effective_config(grouped.updated(step=3)) != runs.effective_config(grouped)
+    with pytest.raises(ConfigError, match="synthesis 'bent' unknown"):
+        grouped.updated(synthesis="bent")
+    with pytest.raises(ConfigError, match="method 'copy' unknown"):
+        grouped.updated(method="copy")
 
 
 # ------------------------------------------------------------------ output paths

@@ -18,7 +18,7 @@ from real_mini.training.incremental import (
     merge_pseudo_labels,
     pseudo_labels,
 )
-from real_mini.training.trainer import TrainConfig, train
+from real_mini.training.trainer import Incremental, Synthesis, TrainConfig, train
 
 SMALL = {"widths": [8, 16], "feat_dim": 16}
 
@@ -83,7 +83,8 @@ def test_an_il_teacher_gets_val_fitted_offsets_and_m_o_none(nus, tmp_path):
     moved = pseudo_labels(teacher, scan, NUSCENES_SPLIT, 1, 0, logit_shift=shift)
     assert not np.array_equal(moved, plain_labels)
     with pytest.raises(ConfigError, match="syn-at-last-step"):
-        TrainConfig(stage="open", data="d", out="o", init="m", syn_at_last_step=True)
+        TrainConfig(stage="open", data="d", out="o", init="m",
+                    il=Incremental(syn_at_last_step=True))
 
 
 def test_calibration_without_a_val_split_is_skipped_and_said(nus, monkeypatch, tmp_path,
@@ -106,13 +107,15 @@ def test_calibration_without_a_val_split_is_skipped_and_said(nus, monkeypatch, t
     saved = runs.saved_inputs(s2.parent)
     assert saved["data"]["val"] is None and saved["data"]["train"] == data.fingerprint()
     cfg2 = TrainConfig(stage="incremental", data=str(root), out=str(s2.parent),
-                       world="nuscenes", epochs=1, max_scans=2, model=SMALL, init=s1, step=2)
+                       world="nuscenes", epochs=1, max_scans=2, model=SMALL, init=s1,
+                       il=Incremental(step=2))
     assert runs.differences(saved, cfg2) == [f"the val split of {root} changed"]
 
 
 def _small(world, out, stage, **kw):
-    return train(TrainConfig(stage=stage, data=str(world), out=str(out), world="nuscenes",
-                             epochs=1, max_scans=2, model=SMALL, **kw))
+    return train(TrainConfig.from_dict(dict(stage=stage, data=str(world), out=str(out),
+                                            world="nuscenes", epochs=1, max_scans=2,
+                                            model=SMALL, **kw)))
 
 
 @pytest.fixture(scope="module")
@@ -223,15 +226,15 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt", "--unknown-filter", "--no-freeze-bn"])
     cfg = seen["cfg"]
-    assert cfg.pseudo_unknown_filter is True and cfg.freeze_bn is False
-    assert cfg.p_syn == 0.2 and cfg.syn_at_last_step is False
-    assert cfg.calibrate_il_teacher is True
+    assert cfg.il.pseudo_unknown_filter is True and cfg.freeze_bn is False
+    assert cfg.syn.p_syn == 0.2 and cfg.il.syn_at_last_step is False
+    assert cfg.il.calibrate_il_teacher is True
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt", "--syn-at-last-step"])
-    assert seen["cfg"].syn_at_last_step is True
+    assert seen["cfg"].il.syn_at_last_step is True
     cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt", "--no-calibrate-il-teacher"])
-    assert seen["cfg"].calibrate_il_teacher is False
+    assert seen["cfg"].il.calibrate_il_teacher is False
     for gone in ("--soft-pseudo", "--debias-pseudo", "--calibrate-pseudo"):  # rejected, deleted
         with pytest.raises(SystemExit):
             cli.main(["train", "--stage", "incremental", "--data", str(tmp_path), "--out",
@@ -241,14 +244,14 @@ def test_cli_switches_reach_the_train_config(monkeypatch, tmp_path):
     assert seen["cfg"].precise_bn is False
     cli.main(["train", "--stage", "open", "--data", str(tmp_path), "--out",
               str(tmp_path / "o"), "--init", "m.pt"])
-    assert seen["cfg"].pseudo_unknown_filter is False and seen["cfg"].freeze_bn is True
-    assert seen["cfg"].p_syn == 0.5
+    assert seen["cfg"].il.pseudo_unknown_filter is False and seen["cfg"].freeze_bn is True
+    assert seen["cfg"].syn.p_syn == 0.5
 
 
 def test_il_baselines_refuse_il_synthesis():
     with pytest.raises(ConfigError, match="syn-at-last-step"):
-        TrainConfig(stage="incremental", data="d", out="o", init="m.pt", method="lwf",
-                    syn_at_last_step=True)
+        TrainConfig(stage="incremental", data="d", out="o", init="m.pt",
+                    il=Incremental(method="lwf", syn_at_last_step=True))
 
 
 def test_precise_bn_recomputes_the_statistics_as_a_plain_average(nus, tmp_path):
@@ -285,7 +288,7 @@ def test_il_synthesis_rescales_the_objects_of_k_syn(nus):
     scans = open_dataset(root, "train")
     split = NUSCENES_SPLIT
     cfg = TrainConfig(stage="incremental", data=str(root), out="unused", world="nuscenes",
-                      init="m.pt", step=1, p_syn=1.0, min_points=1, augment=False)
+                      init="m.pt", syn=Synthesis(p_syn=1.0, min_points=1), augment=False)
     rescaled = set()
     for i in range(len(scans)):
         scan = scans[i]
@@ -308,8 +311,8 @@ def test_il_synthesis_stops_at_the_step_that_leaves_no_class_unknown(nus, keep):
     counts = {}
     for step in (n - 1, n):
         cfg = TrainConfig(stage="incremental", data=str(root), out="unused", world="nuscenes",
-                          init="m.pt", step=step, p_syn=1.0, min_points=1, augment=False,
-                          syn_at_last_step=keep)
+                          init="m.pt", syn=Synthesis(p_syn=1.0, min_points=1), augment=False,
+                          il=Incremental(step=step, syn_at_last_step=keep))
         counts[step] = sum(
             int(make_sample(scans[i], split, cfg, np.random.default_rng(0),
                             model_labels(scans[i], split, "upper"), known=step - 1)[2].sum())
@@ -352,7 +355,7 @@ def test_reused_runs_must_come_from_the_same_data(nus, tmp_path):
     def cfg(name, init, step):
         return TrainConfig(stage="incremental", data=str(world), out=str(tmp_path / name),
                            world="nuscenes", epochs=1, max_scans=2, model=SMALL,
-                           init=str(init), step=step)
+                           init=str(init), il=Incremental(step=step))
 
     s1 = train_or_reuse(cfg("s1", m_o, 1))
     s2 = train_or_reuse(cfg("s2", s1, 2))  # its teacher is an IL model: offsets from val
@@ -374,7 +377,7 @@ def test_reused_runs_must_come_from_the_same_data(nus, tmp_path):
     # a run killed and resumed on other data would mix two data sets: refused
     (s2.parent / "model.pt").unlink()
     with pytest.raises(ConfigError, match="val split .* changed"):
-        train(dataclasses.replace(cfg("s2", s1, 2), resume=True))
+        train(cfg("s2", s1, 2).updated(resume=True))
 
 
 def test_runs_on_discovered_labels_are_reused_only_with_the_same_labels(nus, tmp_path):
@@ -397,7 +400,7 @@ def test_runs_on_discovered_labels_are_reused_only_with_the_same_labels(nus, tmp
     path = save_labels(tmp_path / "labels.npz", labels)
     cfg = TrainConfig(stage="incremental", data=str(root), out=str(tmp_path / "il"),
                       world="nuscenes", epochs=1, max_scans=2, model=SMALL, init=str(m_o),
-                      step=1, novel_labels=str(path))
+                      il=Incremental(step=1, novel_labels=str(path)))
     run = train_or_reuse(cfg)
     stamp, before = run.stat().st_mtime_ns, path.read_bytes()
     save_labels(path, dict(reversed(labels.items())))  # other bytes, the same labels

@@ -8,7 +8,7 @@ import pytest
 from real_mini.cli import main
 from real_mini.data.dataset import model_labels, open_dataset
 from real_mini.data.taxonomy import KITTI_SPLIT, UNKNOWN
-from real_mini.training.trainer import TrainConfig, make_sample, train
+from real_mini.training.trainer import Runtime, Synthesis, TrainConfig, make_sample, train
 
 SMALL = {"widths": [8, 16], "feat_dim": 16}
 
@@ -73,7 +73,7 @@ def test_mc_dropout_scores_are_reproducible_and_leave_the_global_rng_alone(runs,
 
 def _closed(world, out, epochs, resume=False):
     return train(TrainConfig(stage="closed", data=str(world), out=str(out), epochs=epochs,
-                             max_scans=2, model=SMALL, resume=resume))
+                             max_scans=2, model=SMALL, runtime=Runtime(resume=resume)))
 
 
 def test_same_seed_same_numbers_and_resume_matches(tiny_world, tmp_path):
@@ -96,7 +96,7 @@ def test_same_seed_same_numbers_and_resume_matches(tiny_world, tmp_path):
 def test_open_stage_sees_synthesized_unknowns_and_no_novel_labels(tiny_world):
     data = open_dataset(tiny_world, "train")
     cfg = TrainConfig(stage="open", data=str(tiny_world), out="unused", init="unused",
-                      p_syn=1.0, augment=False)
+                      syn=Synthesis(p_syn=1.0), augment=False)
     rng = np.random.default_rng(0)
     seen_syn = False
     for i in range(len(data)):
@@ -129,12 +129,12 @@ def test_finished_runs_are_reused_and_never_silently_replaced(tiny_world, tmp_pa
     path = train_or_reuse(cfg)
     stamp = path.stat().st_mtime_ns
     assert train_or_reuse(cfg) == path and path.stat().st_mtime_ns == stamp
-    other = TrainConfig(**{**cfg.__dict__, "lr": 0.5})
+    other = cfg.updated(lr=0.5)
     with pytest.raises(ConfigError, match=r"other inputs \(lr: None -> 0.5\)"):
         train_or_reuse(other)
     assert path.stat().st_mtime_ns == stamp
     # where and how fast it trains is not what it learns: same key
-    assert train_or_reuse(TrainConfig(**{**cfg.__dict__, "threads": 1})) == path
+    assert train_or_reuse(cfg.updated(threads=1)) == path
     assert path.stat().st_mtime_ns == stamp
 
 
@@ -167,9 +167,9 @@ def test_run_key_names_every_input_that_changed(tiny_world, tmp_path):
         train_or_reuse(opened)
     closed.write_bytes(original)
     # a config field, and a split it read
-    assert runs.differences(saved, TrainConfig(**{**opened.__dict__, "lambda_syn": 2.0})) == [
+    assert runs.differences(saved, opened.updated(lambda_syn=2.0)) == [
         "lambda_syn: 1.0 -> 2.0"]
-    elsewhere = TrainConfig(**{**opened.__dict__, "data": str(tmp_path / "gone")})
+    elsewhere = opened.updated(data=str(tmp_path / "gone"))
     assert f"the train split of {tmp_path / 'gone'} changed" in runs.differences(saved,
                                                                                 elsewhere)
     # a run with no saved inputs (an older real-mini) is never the same run
@@ -313,5 +313,5 @@ def test_every_stage_of_a_protocol_trains_with_its_lovasz_weight(tiny_world, tmp
                                    "checkpoints": ck}, {}, tmp_path, mode="probe")
     assert [c.stage for c in seen] == ["closed", "upper", "open", "incremental",
                                        "incremental"]
-    assert seen[-1].novel_labels is not None  # that one is the loop's
+    assert seen[-1].il.novel_labels is not None  # that one is the loop's
     assert all(c.lovasz == 0.5 for c in seen)

@@ -1,7 +1,7 @@
 """Per-scan label files: the labels an annotator gave the discovered objects of a round.
 
 A label file is an ``.npz`` with one int64 array of model ids per scan (the
-scan name with ``/`` written ``__``). ``TrainConfig(novel_labels=path)`` trains
+scan name with ``/`` written ``__``). ``Incremental(novel_labels=path)`` trains
 an incremental step on it instead of the ground truth of the new class.
 """
 

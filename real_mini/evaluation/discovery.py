@@ -7,7 +7,7 @@
    discovered objects and labels the ground-truth instances they hit, if they
    belong to the class being introduced;
 4. incremental learning then trains on those labels
-   (``TrainConfig(novel_labels=...)``) instead of all novel labels, as the
+   (``Incremental(novel_labels=...)`` of its ``TrainConfig``) instead of all novel labels, as the
    paper assumes.
 """
 

@@ -31,7 +31,7 @@ from real_mini.evaluation.discovery import (
 from real_mini.evaluation.evaluate import il_metrics, pick_model_threshold, predict_scan
 from real_mini.experiments.oseg import PROTOCOLS, train_or_reuse
 from real_mini.model.network import load_checkpoint
-from real_mini.training.trainer import TrainConfig
+from real_mini.training.config import Incremental, Runtime, TrainConfig
 
 
 def discovery_round(
@@ -77,10 +77,11 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
         stats["threshold"] = threshold
         label_file = save_labels(runs / f"loop-{k}-labels.npz", labels)
         cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / f"loop-{k}"),
-                          world=world, init=init, step=k, epochs=proto.il_epochs,
-                          head_lr_scale=proto.il_head_lr_scale,
-                          batch_size=proto.batch_size, seed=proto.seed, device=device,
-                          lovasz=proto.lovasz, novel_labels=str(label_file))
+                          world=world, init=init, epochs=proto.il_epochs,
+                          head_lr_scale=proto.il_head_lr_scale, batch_size=proto.batch_size,
+                          seed=proto.seed, lovasz=proto.lovasz,
+                          il=Incremental(step=k, novel_labels=str(label_file)),
+                          runtime=Runtime(device=device))
         init = str(train_or_reuse(cfg, force))
         model, _ = load_checkpoint(init, split=split)
         stats["test"] = il_metrics(model, test, split, len(split.novel), device)

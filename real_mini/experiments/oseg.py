@@ -9,7 +9,6 @@ from the val split; every reported number is measured on the test split.
 
 from __future__ import annotations
 
-import dataclasses
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -98,7 +97,7 @@ def train_or_reuse(cfg: TrainConfig, force: bool = False) -> Path:
         shutil.rmtree(out)
     elif (out / "last.pt").exists():
         try:
-            return train(dataclasses.replace(cfg, resume=True))
+            return train(cfg.updated(resume=True))
         except ResumeMismatch:
             if not force:
                 raise
@@ -140,9 +139,10 @@ def run_oseg(
     runs = out / "runs" / world
 
     def cfg(name: str, stage: str, epochs: int, **kw) -> TrainConfig:
-        return TrainConfig(stage=stage, data=str(root), out=str(runs / name), world=world,
-                           epochs=epochs, batch_size=proto.batch_size, seed=proto.seed,
-                           device=device, lovasz=proto.lovasz, **kw)
+        return TrainConfig.from_dict(dict(
+            stage=stage, data=str(root), out=str(runs / name), world=world, epochs=epochs,
+            batch_size=proto.batch_size, seed=proto.seed, device=device, lovasz=proto.lovasz,
+            **kw))
 
     t0 = time.time()
     closed = train_or_reuse(cfg("closed", "closed", proto.closed_epochs, init=closed_init),

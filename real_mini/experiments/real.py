@@ -34,7 +34,7 @@ from real_mini.experiments.oseg import Protocol, oseg_markdown, run_oseg, train_
 from real_mini.model.network import RealNet, load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import learning_curve_plot
-from real_mini.training.trainer import TrainConfig
+from real_mini.training.config import Runtime, TrainConfig
 
 #: the OSeg protocol on a few real scans. No upper bound: the train scans of the mini set
 #: hold no novel point, so it would learn the same classes as M_c.
@@ -129,7 +129,8 @@ def learning_curve(
             cfg = TrainConfig(stage="closed", data=str(root), world=WORLD, init=init,
                               out=str(Path(out) / "runs" / WORLD / name), epochs=epochs,
                               scans=scans, batch_size=protocol.batch_size,
-                              lovasz=protocol.lovasz, seed=protocol.seed, device=device)
+                              lovasz=protocol.lovasz, seed=protocol.seed,
+                              runtime=Runtime(device=device))
             path = train_or_reuse(cfg, force)
             model, _ = load_checkpoint(path, split=split)
             report = evaluate_closed(model, root, split, device)
@@ -149,6 +150,7 @@ def run_real(
     timings = {}
     t0 = time.time()
     result: dict = {"data": str(root), "world_closed": world_closed,
+                    "scans": {name: len(open_dataset(root, name)) for name in ("train", "val")},
                     "novel_share": novel_share(open_dataset(root, "val"), get_split(WORLD))}
     if world_closed:
         result["zero_shot"] = zero_shot(world_closed, root, device)

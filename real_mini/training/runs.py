@@ -16,7 +16,6 @@ real-mini) has no key and is never reused.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -35,9 +34,7 @@ NOVEL_LABELS = "novel_labels"
 
 def effective_config(cfg: TrainConfig) -> dict:
     """The config fields that decide what a run learns, JSON-normalised."""
-    keep = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)
-            if not f.metadata.get("runtime")}
-    return json.loads(json.dumps(keep, default=str))
+    return json.loads(json.dumps(cfg.to_dict(runtime=False), default=str))
 
 
 def file_digest(path: str | Path | None) -> str | None:
@@ -78,7 +75,7 @@ def run_key(inputs: dict) -> str:
 
 def _data_now(cfg: TrainConfig, name: str) -> str | None:
     if name == NOVEL_LABELS:
-        return labels_digest(cfg.novel_labels)
+        return labels_digest(cfg.il.novel_labels)
     try:
         data = open_dataset(cfg.data, name)
         if name == "train" and cfg.scans is not None:  # the run read these scans only
@@ -100,11 +97,11 @@ def differences(saved: dict | None, cfg: TrainConfig) -> list[str]:
     if saved.get("init") != file_digest(cfg.init):
         diff.append(f"the --init checkpoint {cfg.init} changed")
     data = dict(saved.get("data", {}))
-    if cfg.novel_labels:
+    if cfg.il.novel_labels:
         data.setdefault(NOVEL_LABELS, "none")
     for name, digest in sorted(data.items()):
         if _data_now(cfg, name) != digest:
-            diff.append(f"the novel labels of {cfg.novel_labels} changed" if name == NOVEL_LABELS
+            diff.append(f"the novel labels of {cfg.il.novel_labels} changed" if name == NOVEL_LABELS
                         else f"the {name} split of {cfg.data} changed")
     return diff
 

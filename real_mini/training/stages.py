@@ -55,14 +55,14 @@ class Stage:
     def synthesizes(self, cfg: TrainConfig, split: Split) -> bool:
         """L_syn this run: at an IL step that leaves no novel class unknown only with
         ``syn_at_last_step`` (docs/decisions.md, "IL loss")."""
-        if not self.synthesis or cfg.synthesis == "none":
+        if not self.synthesis or cfg.syn.mode == "none":
             return False
-        last = self.labels == "pseudo" and cfg.step >= len(split.novel)
-        return not last or cfg.syn_at_last_step
+        last = self.labels == "pseudo" and cfg.il.step >= len(split.novel)
+        return not last or cfg.il.syn_at_last_step
 
     def num_label_ids(self, cfg: TrainConfig, split: Split) -> int:
         """Model ids the stage's labels use: unknown, the old classes, and the novel ones."""
-        novel = {"upper": len(split.novel), "incremental": cfg.step, "pseudo": cfg.step}
+        novel = {"upper": len(split.novel), "incremental": cfg.il.step, "pseudo": cfg.il.step}
         return 1 + split.num_old + novel.get(self.labels, 0)
 
 
@@ -80,4 +80,4 @@ STAGES = {
 
 def stage_of(cfg: TrainConfig) -> Stage:
     """The :class:`Stage` of a config (its ``stage`` and, for incremental learning, ``method``)."""
-    return STAGES[f"incremental/{cfg.method}" if cfg.stage == "incremental" else cfg.stage]
+    return STAGES[f"incremental/{cfg.il.method}" if cfg.stage == "incremental" else cfg.stage]

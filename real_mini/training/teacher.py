@@ -45,13 +45,13 @@ def open_val(cfg: TrainConfig) -> tuple[LidarDataset | None, str]:
 def calibrates(cfg: TrainConfig, known: int) -> bool:
     """Whether the pseudo labels of a teacher that knows ``known`` novel classes get
     val-fitted offsets."""
-    return cfg.calibrate_il_teacher and known > 0
+    return cfg.il.calibrate_il_teacher and known > 0
 
 
 def reads_val(cfg: TrainConfig, known: int) -> bool:
     """Whether a REAL IL step from a teacher that knows ``known`` novel classes reads the
     val split (λ_th of the unknown filter, or the offsets of a calibrated teacher)."""
-    return cfg.pseudo_unknown_filter or calibrates(cfg, known)
+    return cfg.il.pseudo_unknown_filter or calibrates(cfg, known)
 
 
 def _val_or_say(cfg: TrainConfig, without: str) -> LidarDataset | None:
@@ -66,7 +66,7 @@ def teacher_threshold(teacher: RealNet, cfg: TrainConfig, split: Split) -> float
     """The previous model's λ_th (Eq. 10) on the val split, for its pseudo labels; None
     (every point gets its closed-set label) when the data set has no labelled val split."""
     val = _val_or_say(cfg, "without the unknown filter")
-    return None if val is None else pick_model_threshold(teacher, val, split, cfg.device)
+    return None if val is None else pick_model_threshold(teacher, val, split, cfg.runtime.device)
 
 
 def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split
@@ -77,23 +77,23 @@ def pseudo_logit_shift(teacher: RealNet, cfg: TrainConfig, split: Split
     if not calibrates(cfg, teacher.config.num_promoted):  # M_o has promoted no RC yet
         return None
     val = _val_or_say(cfg, "of the IL teacher not calibrated")
-    return None if val is None else calibration_offsets(teacher, val, split, cfg.device)
+    return None if val is None else calibration_offsets(teacher, val, split, cfg.runtime.device)
 
 
 def given_labels(cfg: TrainConfig, data: LidarDataset, n_scans: int
                  ) -> tuple[dict[int, np.ndarray], str | None]:
     """The ``novel_labels`` file of an incremental step, by scan index (empty without one),
     and the digest of the labels read (``labels_fingerprint``; None without a file)."""
-    if not cfg.novel_labels:
+    if not cfg.il.novel_labels:
         return {}, None
-    table = load_labels(cfg.novel_labels)
+    table = load_labels(cfg.il.novel_labels)
     out = {}
     for i in range(n_scans):
         name = data.names()[i]
         if name not in table:
-            raise ConfigError(f"{cfg.novel_labels}: no labels for scan {name!r}")
+            raise ConfigError(f"{cfg.il.novel_labels}: no labels for scan {name!r}")
         if len(table[name]) != len(data[i]):
-            raise ConfigError(f"{cfg.novel_labels}: scan {name!r} has {len(data[i])} points, "
+            raise ConfigError(f"{cfg.il.novel_labels}: scan {name!r} has {len(data[i])} points, "
                               f"the file gives {len(table[name])} labels")
         out[i] = table[name]
     return out, labels_fingerprint(table)
@@ -126,18 +126,19 @@ def teacher_labels(teacher: RealNet, cfg: TrainConfig, split: Split, data: Lidar
                    n_scans: int, given: dict[int, np.ndarray]) -> TeacherLabels:
     """Eq. 12-13 on every training scan of a REAL IL step, computed once before it trains."""
     known = teacher.config.num_promoted
-    th = teacher_threshold(teacher, cfg, split) if cfg.pseudo_unknown_filter else None
-    shift = broadcast_from_rank0(pseudo_logit_shift(teacher, cfg, split), cfg.device)
+    th = teacher_threshold(teacher, cfg, split) if cfg.il.pseudo_unknown_filter else None
+    shift = broadcast_from_rank0(pseudo_logit_shift(teacher, cfg, split), cfg.runtime.device)
     out = TeacherLabels({}, {"teacher_threshold": th,
                              "pseudo_logit_shift": None if shift is None else shift.tolist()})
     if reads_val(cfg, known):  # None: unreadable, so a val split added later retrains it
         val, _ = open_val(cfg)
         out.data["val"] = None if val is None else val.fingerprint()
     for i in tqdm(range(n_scans), desc="pseudo labels", leave=False):
-        out.labels[i] = pseudo_labels(teacher, data[i], split, cfg.step, known,
-                                      cfg.pseudo_threshold, cfg.device, given.get(i), th, shift)
+        out.labels[i] = pseudo_labels(teacher, data[i], split, cfg.il.step, known,
+                                      cfg.il.pseudo_threshold, cfg.runtime.device, given.get(i),
+                                      th, shift)
     quality = pseudo_label_quality([data[i] for i in range(n_scans)],
-                                   [out.labels[i] for i in range(n_scans)], split, cfg.step)
+                                   [out.labels[i] for i in range(n_scans)], split, cfg.il.step)
     out.meta["pseudo_label_quality"] = quality
     tqdm.write(f"[incremental] pseudo labels: {quality}")
     return out

@@ -39,7 +39,6 @@ import dataclasses
 import json
 import math
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +60,7 @@ from real_mini.model.network import (
 )
 from real_mini.training import runs
 from real_mini.training.batchnorm import keep_batchnorm_statistics, recompute_batchnorm_statistics
-from real_mini.training.config import TrainConfig
+from real_mini.training.config import Incremental, Runtime, Synthesis, TrainConfig
 from real_mini.training.distributed import distributed_setup
 from real_mini.training.incremental import freeze_for_feature_extraction, lwf_loss
 from real_mini.training.losses import class_weights, closed_loss, oseg_loss
@@ -69,8 +68,8 @@ from real_mini.training.stages import Stage, stage_of
 from real_mini.training.synthesis import synthesize_unknowns
 from real_mini.training.teacher import given_labels, teacher_labels
 
-__all__ = ["TrainConfig", "train", "train_closed", "train_incremental", "train_open",
-           "train_upper"]
+__all__ = ["Incremental", "Runtime", "Synthesis", "TrainConfig", "train", "train_closed",
+           "train_incremental", "train_open", "train_upper"]
 
 
 def build_model(
@@ -105,12 +104,12 @@ def build_model(
         raise ConfigError(f"{cfg.init}: incremental learning starts from an open-set model, "
                           f"not a {payload['stage']!r} one")
     known = teacher.config.num_promoted
-    if not known < cfg.step <= len(split.novel):
-        raise ConfigError(f"--step {cfg.step}: {cfg.init} already knows {known} novel classes; "
+    if not known < cfg.il.step <= len(split.novel):
+        raise ConfigError(f"--step {cfg.il.step}: {cfg.init} already knows {known} novel classes; "
                           f"choose a step in {known + 1}..{len(split.novel)}")
     model = RealNet(dataclasses.replace(teacher.config))
     load_weights(model, teacher.state_dict(), str(cfg.init))
-    model.promote(cfg.step)
+    model.promote(cfg.il.step)
     teacher.eval()
     for p in teacher.parameters():
         p.requires_grad_(False)
@@ -137,13 +136,13 @@ def make_sample(
     """
     stage = stage_of(cfg)
     if labels is None:
-        labels = model_labels(scan, split, stage.label_view(), step=cfg.step, known=known)
+        labels = model_labels(scan, split, stage.label_view(), step=cfg.il.step, known=known)
     points = scan.points
     syn = np.zeros(len(labels), bool)
     if stage.synthesizes(cfg, split) and scan.instance is not None:
         res = synthesize_unknowns(
             points, labels, scan.instance, split.model_ids(split.k_syn), rng,
-            p_syn=cfg.p_syn, min_points=cfg.min_points, mode=cfg.synthesis,
+            p_syn=cfg.syn.p_syn, min_points=cfg.syn.min_points, mode=cfg.syn.mode,
         )
         points, labels, syn = res.points, res.labels, res.mask
     if cfg.augment:
@@ -195,15 +194,15 @@ def stage_loss(stage: Stage, cfg: TrainConfig, model: RealNet, teacher: RealNet 
                subset: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
     """The loss of each stage and IL method (Eq. 8 / Eq. 11, CE, or CE + distillation)."""
     if stage.loss == "oseg":
-        return oseg_loss(model.logits_open(out_h), labels, syn, cfg.lambda_cal, cfg.lambda_syn,
+        return oseg_loss(model.logits_open(out_h), labels, syn, cfg.lambda_cal, cfg.syn.lambda_syn,
                          weight, cfg.lovasz)
     closed = model.logits_closed(out_h)
     loss, parts = closed_loss(closed, labels, weight, cfg.lovasz)
     if stage.loss == "lwf":
         with torch.no_grad():
             old = teacher.logits_closed(teacher(points, batch, batch_size, subset))
-        kd = lwf_loss(closed[:, : old.shape[1]], old, cfg.lwf_temperature)
-        loss = loss + cfg.lwf_weight * kd
+        kd = lwf_loss(closed[:, : old.shape[1]], old, cfg.il.lwf_temperature)
+        loss = loss + cfg.il.lwf_weight * kd
         parts = {**parts, "loss": loss.item(), "ce": parts.get("ce", parts["loss"]),
                  "kd": kd.item()}
     return loss, parts
@@ -215,7 +214,7 @@ def _class_weights(stage: Stage, cfg: TrainConfig, split: Split, data: LidarData
     """CE class weights freq^-power over the labels the stage learns from (None: unweighted)."""
     if cfg.class_weight_power <= 0:
         return None
-    plain = dataclasses.replace(cfg, augment=False, synthesis="none")
+    plain = cfg.updated(augment=False, synthesis="none")
     every = [labels[i] if i in labels else
              make_sample(data[i], split, plain, np.random.default_rng(0), known=known)[1]
              for i in range(n_scans)]
@@ -234,15 +233,15 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     """Run one stage; returns the path of the final checkpoint ``<out>/model.pt``."""
     out, stage = Path(cfg.out), stage_of(cfg)
     final, last = out / "model.pt", out / "last.pt"
-    if (final.exists() or last.exists()) and not cfg.resume:
+    if (final.exists() or last.exists()) and not cfg.runtime.resume:
         raise ConfigError(
             f"{out} already holds a run; choose another --out, or --resume to continue it"
         )
-    rank, world_size = distributed_setup(cfg.device)
+    rank, world_size = distributed_setup(cfg.runtime.device)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    if cfg.runtime.threads:
+        torch.set_num_threads(cfg.runtime.threads)
     torch.manual_seed(cfg.seed)
     split = get_split(cfg.world)
     data = dataset if dataset is not None else open_dataset(cfg.data, "train")
@@ -250,11 +249,11 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         data = data.subset(cfg.scans)
     n_scans = len(data) if cfg.max_scans is None else min(cfg.max_scans, len(data))
     model, teacher = build_model(cfg, split, data.format)
-    model.to(cfg.device)
+    model.to(cfg.runtime.device)
     known = teacher.config.num_promoted if teacher is not None else 0
     params = list(model.parameters())
     if stage.trains == "promoted":
-        params = freeze_for_feature_extraction(model, list(range(known, cfg.step)))
+        params = freeze_for_feature_extraction(model, list(range(known, cfg.il.step)))
     net = model
     if world_size > 1:  # DDP averages the gradients; every rank holds the same weights
         net = torch.nn.parallel.DistributedDataParallel(model)
@@ -271,28 +270,28 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     # what the run learns from: labels, class weights, and the fingerprints of what it read
     fingerprints: dict[str, str | None] = {"train": data.fingerprint()}
     labels, digest = given_labels(cfg, data, n_scans)
-    if cfg.novel_labels:  # the open-world loop rewrites them each round
+    if cfg.il.novel_labels:  # the open-world loop rewrites them each round
         fingerprints[runs.NOVEL_LABELS] = digest
     meta_extra: dict = {}
     if teacher is not None and stage.uses_teacher:
-        teacher.to(cfg.device)
+        teacher.to(cfg.runtime.device)
     if stage.labels == "pseudo":
         pseudo = teacher_labels(teacher, cfg, split, data, n_scans, labels)
         labels, meta_extra = pseudo.labels, pseudo.meta
         fingerprints.update(pseudo.data)
     weight = _class_weights(stage, cfg, split, data, n_scans, labels, known)
     if weight is not None:
-        weight = weight.to(cfg.device)
+        weight = weight.to(cfg.runtime.device)
     meta_extra["class_weights"] = None if weight is None else weight.cpu().tolist()
     inputs = runs.run_inputs(cfg, fingerprints)
-    meta = {"train_config": asdict(cfg), "num_parameters": model.num_parameters(),
+    meta = {"train_config": cfg.to_dict(), "num_parameters": model.num_parameters(),
             "run_inputs": inputs, "run_key": runs.run_key(inputs), **meta_extra}
 
     start = 0
-    if cfg.resume and rank == 0:
+    if cfg.runtime.resume and rank == 0:
         for stale in out.glob(".*.tmp"):  # half-written files of a killed run, never trusted
             stale.unlink()
-    if cfg.resume and last.exists():
+    if cfg.runtime.resume and last.exists():
         payload = read_checkpoint(last)
         if payload.get("run_key") != meta["run_key"]:  # this run's inputs, as read above
             diff = runs.differences(payload.get("run_inputs"), cfg) or ["its inputs changed"]
@@ -324,11 +323,11 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
             subset = point_sample(len(points), cfg.point_fraction, rng)
             if subset is not None:
                 y, syn = y[subset], syn[subset]
-                subset = subset.to(cfg.device)
-            points, y, batch = (t.to(cfg.device) for t in (points, y, batch))
+                subset = subset.to(cfg.runtime.device)
+            points, y, batch = (t.to(cfg.runtime.device) for t in (points, y, batch))
             out_h = net(points, batch, len(idx), subset)
             loss, parts = stage_loss(stage, cfg, model, teacher, out_h, points, batch, y,
-                                     syn.to(cfg.device), len(idx), weight, subset)
+                                     syn.to(cfg.runtime.device), len(idx), weight, subset)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -353,9 +352,9 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
 
     if rank == 0:
         if stage.batchnorm == "precise" and cfg.precise_bn:
-            recompute_batchnorm_statistics(model, data, n_scans, cfg.device)
+            recompute_batchnorm_statistics(model, data, n_scans, cfg.runtime.device)
         save_checkpoint(final, model, split, cfg.stage, {**meta, "epoch": cfg.epochs})
-        write_json_atomic(out / "train_config.json", asdict(cfg))
+        write_json_atomic(out / "train_config.json", cfg.to_dict())
         write_json_atomic(out / runs.RUN_INPUTS, inputs)  # last: it marks the run finished
     if world_size > 1:  # no rank returns before model.pt exists
         torch.distributed.barrier()
@@ -365,19 +364,19 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
 
 def train_closed(**kwargs) -> Path:
     """M_c (Eq. 1): ``train_closed(data=..., out=..., world='kitti', epochs=...)``."""
-    return train(TrainConfig(stage="closed", **kwargs))
+    return train(TrainConfig.from_dict({"stage": "closed", **kwargs}))
 
 
 def train_open(**kwargs) -> Path:
     """M_c -> M_o with L_cal + λ_syn L_syn (Eq. 8): ``train_open(init=M_c path, ...)``."""
-    return train(TrainConfig(stage="open", **kwargs))
+    return train(TrainConfig.from_dict({"stage": "open", **kwargs}))
 
 
 def train_incremental(**kwargs) -> Path:
     """M_o -> M_i (Sec. 4.3): ``train_incremental(init=M_o path, step=1, method='real')``."""
-    return train(TrainConfig(stage="incremental", **kwargs))
+    return train(TrainConfig.from_dict({"stage": "incremental", **kwargs}))
 
 
 def train_upper(**kwargs) -> Path:
     """The upper bound of Tab. 1: all labels, novel included."""
-    return train(TrainConfig(stage="upper", **kwargs))
+    return train(TrainConfig.from_dict({"stage": "upper", **kwargs}))

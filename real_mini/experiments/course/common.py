@@ -92,8 +92,9 @@ def train_live(stage: str, world: str, root: str | Path, name: str,
     from real_mini.experiments.oseg import train_or_reuse  # heavy imports stay lazy
 
     out = Path(work) if work is not None else WORK / "runs"
-    cfg = TrainConfig(stage=stage, data=str(root), out=str(out / name), world=world,
-                      init=None if init is None else str(init), **train_kw)
+    cfg = TrainConfig.from_dict(dict(stage=stage, data=str(root), out=str(out / name),
+                                     world=world, init=None if init is None else str(init),
+                                     **train_kw))
     path = train_or_reuse(cfg, force=True)
     return load_checkpoint(path, split=get_split(world), stage=stage)[0], path
 

@@ -12,6 +12,7 @@ import json
 import os
 from pathlib import Path
 
+from real_mini.data.dataset import open_dataset
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import get_split
 from real_mini.experiments.course.common import CHECKPOINTS, REPO
@@ -47,6 +48,16 @@ def real_results() -> dict:
     return json.loads(RESULTS.read_text())
 
 
+def real_split_sizes() -> dict[str, int] | None:
+    """Scans per split of the real study: from its result, else from the real root."""
+    if RESULTS.is_file() and "scans" in real_results():
+        return real_results()["scans"]
+    root = real_root()
+    if root is None:
+        return None
+    return {name: len(open_dataset(root, name)) for name in ("train", "val")}
+
+
 def open_vs_closed_figure(m_c: RealNet, m_o: RealNet, scan: Scan, thresholds: dict):
     """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) on one scan of the KITTI
     split, at the λ_th ``thresholds["msp"]`` / ``thresholds["real"]`` picked on val."""
@@ -64,15 +75,17 @@ def real_model_card(path: str | Path):
     path = Path(path)
     payload = read_checkpoint(path)
     cfg = payload["train_config"]
+    sizes = real_split_sizes() or {}
+    train, val = (f" {sizes[k]}" if k in sizes else "" for k in ("train", "val"))
     scores = ""
     if RESULTS.is_file():
         rows = real_results()["oseg"]["table1"]
         row = rows["closed" if payload["stage"] == "closed" else "real"]
-        scores = f" On the 10 real val scans it scores mIoU_old {row['miou_old']:.1f}"
+        scores = f" On the{val} real val scans it scores mIoU_old {row['miou_old']:.1f}"
         scores += (f", unknown AUROC {row['auroc']:.1f}." if payload["stage"] == "open" else ".")
     start = " from the KITTI world's M_c" if cfg["init"] and payload["stage"] == "closed" else ""
     return Markdown(
         f"**`{path.name}`**: {STAGE_NAMES[payload['stage']]}, trained by `real-mini real` for "
-        f"{cfg['epochs']} epochs on the 40 real SemanticKITTI train scans{start} "
+        f"{cfg['epochs']} epochs on the{train} real SemanticKITTI train scans{start} "
         f"({payload['num_parameters']:,} parameters; licence CC BY-NC-SA, see "
         f"`semantickitti_mini_LICENCE.md`).{scores}")
