@@ -30,6 +30,9 @@ from real_mini.training.incremental import IL_METHODS
 
 STAGES = ("closed", "open", "upper", "incremental")
 SYNTHESIS_MODES = ("plain", "ground", "none")
+#: p_syn when a config leaves it None: the paper's 0.5 in OSeg, the reference code's 0.2 in
+#: incremental learning (docs/decisions.md, "IL loss")
+P_SYN = {"open": 0.5, "incremental": 0.2}
 
 
 @dataclass(frozen=True)
@@ -38,9 +41,7 @@ class Synthesis:
     (Eq. 4, λ_syn of Eq. 8); read by the stages that synthesize (open, REAL IL)."""
 
     mode: str = field(default="plain", metadata={"flag": "synthesis"})  # plain | ground | none
-    # None: 0.5 in the open stage (paper), 0.2 in incremental learning (the reference code's
-    # IL value; docs/decisions.md, "IL loss")
-    p_syn: float | None = None
+    p_syn: float | None = None  # None: P_SYN of the stage
     min_points: int = 20  # an instance with fewer points is never resized
     lambda_syn: float = 1.0
 
@@ -150,7 +151,7 @@ class TrainConfig:
         if self.stage == "incremental" and not self.init:
             raise ConfigError("--stage incremental needs --init CHECKPOINT of an open-set model")
         if self.syn.p_syn is None:
-            p_syn = 0.2 if self.stage == "incremental" else 0.5
+            p_syn = P_SYN.get(self.stage, P_SYN["open"])  # closed / upper synthesize nothing
             self.syn = dataclasses.replace(self.syn, p_syn=p_syn)
         if self.epochs < 1 or self.batch_size < 1:
             raise ConfigError("epochs and batch_size must be >= 1")

@@ -30,6 +30,10 @@ from real_mini.model.head import RealHead
 from real_mini.training.losses import closed_loss, oseg_loss
 from real_mini.training.synthesis import GROW, SHRINK
 
+#: the toy M_o's redundancy classifiers, and the share of cars resized per step (Sec. 4.2)
+NUM_REDUNDANT = 2
+P_SYN = 0.5
+
 #: model ids as in the LiDAR model: 0 = unknown, 1..3 = the old classes.
 CLASS_NAMES = ("unknown", "car", "person", "pole")
 #: typical (length, height) in metres of each class; "bus" is never seen in training.
@@ -63,7 +67,7 @@ def make_toy(per_class: int = 200, novel: int = 0, spread: float = 0.15, seed: i
     return ToyData(np.concatenate(xy).astype(np.float32), np.concatenate(labels))
 
 
-def resize_objects(data: ToyData, rng: np.random.Generator, p_syn: float = 0.5
+def resize_objects(data: ToyData, rng: np.random.Generator, p_syn: float = P_SYN
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sec. 4.2 on the toy: each car is picked with probability ``p_syn`` and resized by
     a factor from U[0.25, 0.5] or U[1.5, 3] (each range with probability 1/2); it becomes
@@ -113,8 +117,9 @@ def train_closed(data: ToyData, steps: int = 400, lr: float = 1e-2, seed: int = 
     return model
 
 
-def train_open(m_c: ToyNet, data: ToyData, synthesis: bool = True, num_redundant: int = 2,
-               lambda_cal: float = 0.1, lambda_syn: float = 1.0, p_syn: float = 0.5,
+def train_open(m_c: ToyNet, data: ToyData, synthesis: bool = True,
+               num_redundant: int = NUM_REDUNDANT, lambda_cal: float = 0.1,
+               lambda_syn: float = 1.0, p_syn: float = P_SYN,
                steps: int = 400, lr: float = 5e-3, seed: int = 0) -> ToyNet:
     """M_o: fine-tune all of M_c with Eq. 8, L_cal + λ_syn·L_syn.
 
