@@ -7,10 +7,11 @@ Each notebook of ``notebooks/`` is executed in that folder (so live runs already
 again) and exported to one self-contained HTML page (figures embedded as data
 URIs); links between notebooks point to the pages; ``index.html`` is the start
 page. Formulas are typeset by a MathJax copied into the site (from the
-``jupyter-server-mathjax`` package), so text, formulas and figures need no network (nbconvert's
-template still names require.js and mermaid on a CDN: only the widget views, which need a
-kernel anyway, would use them). The build fails, naming the notebook and cell, when a cell
-raises, and
+``jupyter-server-mathjax`` package), so text, formulas and figures need no network. A widget
+has no kernel on a static page: each course widget shows there as it was left, its pictures,
+texts and control values (the static HTML beside its view, ``widgets.live.static_html``).
+nbconvert's template still names require.js and mermaid on a CDN; no page uses them. The
+build fails, naming the notebook and cell, when a cell raises, and
 ``check_site`` verifies every page: no error output, each notebook's figures
 present, every link between pages resolving.
 """
@@ -58,7 +59,8 @@ def build(out: Path, timeout: int = 1200) -> dict[str, int]:
     for path in sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")):
         nb = nbformat.read(path, as_version=4)
         try:
-            ExecutePreprocessor(timeout=timeout).preprocess(
+            # no widget state: a page has no kernel, so each widget shows its static HTML
+            ExecutePreprocessor(timeout=timeout, store_widget_state=False).preprocess(
                 nb, {"metadata": {"path": str(NOTEBOOKS)}})
         except CellExecutionError as e:
             raise SystemExit(f"{path.name}: a cell failed while building the site:\n{e}") from e
@@ -99,6 +101,10 @@ def check_site(out: Path) -> list[str]:
                             f"{figures[name]} figures")
         if "jp-OutputArea-output" in html and "Traceback (most recent call last)" in html:
             problems.append(f"{name}: shows a traceback")
+        if "unpkg.com" in html:
+            problems.append(f"{name}: loads the widget manager from a CDN")
+        if re.search(r"[HV]Box\(children=", html):
+            problems.append(f"{name}: a widget shows as its text repr, not as what it draws")
         # nbconvert's template still loads require.js (widget views) and mermaid from a CDN;
         # the formulas must not need it
         if MATHJAX not in html or re.search(r"https?://[^\"']*mathjax", html, re.I):

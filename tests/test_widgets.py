@@ -249,3 +249,21 @@ def test_compare_view_links_threshold_point_and_plots(tiny_world):
     cv.threshold.value = 0.9  # an observer, as a person's slider move
     assert cv.wait() and cv.renders == n + 1 and cv.error is None
     assert cv.thresholds["M_c"] == 0.9
+
+
+def test_a_page_without_a_kernel_shows_the_widget_as_it_is(explorer):
+    """Jupyter gets the live widget; nbconvert (the course site) its state as HTML."""
+    import base64
+
+    from nbconvert.filters.widgetsdatatypefilter import WidgetsDataTypeFilter
+
+    explorer.set(stage="M_o", coloring="open-set", threshold=0.42)
+    bundle = explorer._repr_mimebundle_()
+    assert "application/vnd.jupyter.widget-view+json" in bundle
+    page = bundle["text/html"]
+    assert base64.b64encode(explorer.image.value).decode() in page  # the picture drawn now
+    assert "λ_th = 0.42" in page and ": <b>0.42</b>" in page  # its text, the slider's value
+    # with no widget state saved (no kernel), nbconvert picks the HTML, not the view
+    assert WidgetsDataTypeFilter({})(bundle) == ["text/html"]
+    explorer.set(threshold=0.9)
+    assert explorer._repr_mimebundle_()["text/html"] != page

@@ -17,6 +17,7 @@ is how notebooks run headless under nbval.
 
 from __future__ import annotations
 
+import base64
 import html
 import io
 import threading
@@ -133,7 +134,32 @@ class LiveView:
             self.refresh()  # also when a value was refused: what did change is drawn
         return self
 
-    def _ipython_display_(self) -> None:
-        from IPython.display import display
+    def _repr_mimebundle_(self, **kwargs) -> dict:
+        """The live widget, and its current state as static HTML for a page with no kernel
+        (the course site, a notebook viewer): Jupyter shows the widget, nbconvert the HTML."""
+        bundle = self.widget._repr_mimebundle_(**kwargs)
+        bundle["text/html"] = static_html(self.widget)
+        return bundle
 
-        display(self.widget)
+
+def static_html(widget) -> str:
+    """What a widget tree shows now, as HTML: its pictures, its texts and every control's
+    value (a page without a kernel cannot move them)."""
+    import ipywidgets as w
+
+    if isinstance(widget, w.Box):
+        direction = "row" if isinstance(widget, w.HBox) else "column"
+        inner = "".join(static_html(c) for c in widget.children)
+        return f"<div style='display:flex;flex-direction:{direction};gap:4px'>{inner}</div>"
+    if isinstance(widget, w.Image):
+        if not widget.value:
+            return ""
+        width = f" width='{widget.width}'" if widget.width else ""
+        data = base64.b64encode(widget.value).decode()
+        return f"<img src='data:image/{widget.format};base64,{data}'{width}>"
+    if isinstance(widget, w.HTML):
+        return f"<div>{widget.value}</div>"
+    if isinstance(widget, w.ValueWidget):
+        name = html.escape(widget.description or type(widget).__name__)
+        return f"<span style='color:#555'>{name}: <b>{html.escape(str(widget.value))}</b></span>"
+    return ""
