@@ -80,3 +80,19 @@ def test_degenerate_inputs_give_nan():
 def test_out_of_range_predictions_are_refused_not_folded_into_other_rows():
     with pytest.raises(ValueError, match="predictions must be in"):
         confusion_matrix(np.array([0, 1]), np.array([0, 2]), 2)
+
+
+def test_threshold_of_passes_the_target_tpr():
+    """The open-world loop's recall-oriented λ_th: the score flagging that share of the
+    val unknowns, not the best-F1 one."""
+    from real_mini.data.taxonomy import UNKNOWN
+    from real_mini.evaluation.evaluate import Collected, threshold_of
+
+    rng = np.random.default_rng(0)
+    target = np.where(rng.random(2000) < 0.1, UNKNOWN, 1)
+    score = np.where(target == UNKNOWN, rng.normal(0.6, 0.2, 2000), rng.normal(0.3, 0.2, 2000))
+    c = Collected(target=target, pred=np.ones_like(target), score=score)
+    for tpr in (0.5, 0.7, 0.95):
+        th = threshold_of(c, "tpr", tpr)
+        recall = float(np.mean(score[target == UNKNOWN] >= th))
+        assert tpr <= recall < tpr + 0.02

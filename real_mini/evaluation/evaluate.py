@@ -113,21 +113,22 @@ def collect_methods(
 
 
 def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device: str = "cpu",
-                         rule: str = "f1", method: str = "real", max_scans: int | None = None
-                         ) -> float:
+                         rule: str = "f1", method: str = "real", max_scans: int | None = None,
+                         tpr: float = 0.95) -> float:
     """λ_th of Eq. 10 for THIS model on the val split: after IL step k the unknown score
     changes scale (λ_th of M_o and of M_1 can differ tenfold), so every model needs its own.
-    With no unknown class left, returns 1.0 + max score (nothing is flagged)."""
+    With no unknown class left, returns 1.0 + max score (nothing is flagged). ``rule``:
+    best F1, or ``"tpr"``: the score that flags the share ``tpr`` of the val unknowns."""
     c = collect(model, val, split, method, device, max_scans, step=model.config.num_promoted,
                 desc=f"val threshold {method}")
-    return threshold_of(c, rule)
+    return threshold_of(c, rule, tpr)
 
 
-def threshold_of(c: Collected, rule: str = "f1") -> float:
+def threshold_of(c: Collected, rule: str = "f1", tpr: float = 0.95) -> float:
     """λ_th from collected val scores (see :func:`pick_model_threshold`)."""
     if not (c.target == UNKNOWN).any():
         return float(c.score.max(initial=0.0)) + 1.0
-    return pick_threshold(c.target == UNKNOWN, c.score, rule)
+    return pick_threshold(c.target == UNKNOWN, c.score, rule, tpr)
 
 
 def oseg_metrics(c: Collected, split: Split, method: str, threshold: float | None) -> dict:

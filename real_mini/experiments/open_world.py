@@ -72,9 +72,15 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
     init, rounds = oseg["checkpoints"]["open-real"], []
     for k in range(1, len(split.novel) + 1):
         # each round flags with its own model's λ_th, picked on val
-        threshold = pick_model_threshold(load_checkpoint(init)[0], val, split, device)
-        labels, stats = discovery_round(init, train_set, split, k, threshold, device=device)
+        rule = "f1" if proto.discovery_tpr is None else "tpr"
+        threshold = pick_model_threshold(load_checkpoint(init)[0], val, split, device, rule,
+                                         tpr=proto.discovery_tpr or 0.95)
+        labels, stats = discovery_round(init, train_set, split, k, threshold,
+                                        min_points=proto.discovery_min_points, device=device)
         stats["threshold"] = threshold
+        stats["discovery"] = {"rule": "best val F1" if rule == "f1" else
+                              f"{100 * proto.discovery_tpr:.0f} % val TPR",
+                              "min_points": proto.discovery_min_points}
         label_file = save_labels(runs / f"loop-{k}-labels.npz", labels)
         cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / f"loop-{k}"),
                           world=world, init=init, epochs=proto.il_epochs,
@@ -108,8 +114,11 @@ def open_world_markdown(result: dict, split: Split) -> str:
             f"{100 * r['labelled_share_of_new_class_points']:.0f} % | "
             f"{r['test']['miou_novel']:.1f} | {f.get('miou_novel', float('nan')):.1f} | "
             f"{r['test']['miou_old']:.1f} | {f.get('miou_old', float('nan')):.1f} |")
+    how = result["rounds"][0].get("discovery") if result["rounds"] else None
+    rule = (f"at {how['rule']}, objects of at least {how['min_points']} points" if how
+            else "at best val F1")
     lines += ["", "λ_th of each round: " + ", ".join(f"{r['threshold']:.3f}" for r in
                                                   result["rounds"])
-              + " (each model's own, on val); mIoU_novel averages over all four novel classes, "
-              "so it climbs as classes are added."]
+              + f" (each model's own, {rule}); mIoU_novel averages over all four novel "
+              "classes, so it climbs as classes are added."]
     return "\n".join(lines) + "\n"

@@ -60,6 +60,12 @@ class Protocol:
     recipe: dict[str, dict] = field(default_factory=dict)
     # the upper bound of Tab. 1: left out where the train scans hold no novel point
     upper: bool = True
+    # the open-world loop's discovery: λ_th flagging this share of the val unknowns (None:
+    # best val F1, as Eq. 10's λ_th) and DBSCAN's least points per object; the quick
+    # protocol flags for recall, the annotator rejects the false objects (docs/decisions.md,
+    # "discovery in the open-world loop")
+    discovery_tpr: float | None = None
+    discovery_min_points: int = 15
     batch_size: int = 1
     seed: int = 0
 
@@ -71,7 +77,8 @@ DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
                       il_epochs=3, il_head_lr_scale=30.0,
-                      recipe={"kitti": {"lambda_syn": 0.5}, "nuscenes": {"synthesis": "ground"}}),
+                      recipe={"kitti": {"lambda_syn": 0.5}, "nuscenes": {"synthesis": "ground"}},
+                      discovery_tpr=0.7, discovery_min_points=5),
     # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("M_c loss",
     # "IL schedule", "Lovász in the fine-tuning stages"); the train scans do not depend on
     # the val / test counts, so the trained models do not either
