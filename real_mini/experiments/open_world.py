@@ -116,7 +116,7 @@ def open_world_markdown(result: dict, split: Split) -> str:
             f"{r['test']['miou_old']:.1f} | {f.get('miou_old', float('nan')):.1f} |")
     how = result["rounds"][0].get("discovery") if result["rounds"] else None
     rule = (f"at {how['rule']}, objects of at least {how['min_points']} points" if how
-            else "at best val F1")
+            else "on val")
     lines += ["", "λ_th of each round: " + ", ".join(f"{r['threshold']:.3f}" for r in
                                                   result["rounds"])
               + f" (each model's own, {rule}); mIoU_novel averages over all four novel "
