@@ -9,7 +9,8 @@ URIs); links between notebooks point to the pages; ``index.html`` is the start
 page. Formulas are typeset by a MathJax copied into the site (from the
 ``jupyter-server-mathjax`` package), so text, formulas and figures need no network. A widget
 has no kernel on a static page: each course widget shows there as it was left, its pictures,
-texts and control values (the static HTML beside its view, ``widgets.live.static_html``).
+texts and control values (the notebooks run with ``REAL_MINI_STATIC_PAGE`` set, so each view
+is displayed with that static HTML, ``widgets.live.static_html``; JupyterLab never sees it).
 nbconvert's template still names require.js and mermaid on a CDN; no page uses them. The
 build fails, naming the notebook and cell, when a cell raises, and
 ``check_site`` verifies every page: no error output, each notebook's figures
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import shutil
 import sys
@@ -52,6 +54,9 @@ def copy_mathjax(out: Path) -> None:
 
 def build(out: Path, timeout: int = 1200) -> dict[str, int]:
     """Execute and export every notebook; returns {page: figures drawn} (also manifest.json)."""
+    from real_mini.widgets.live import STATIC_PAGE
+
+    os.environ[STATIC_PAGE] = "1"  # the kernels the build starts inherit it
     out.mkdir(parents=True, exist_ok=True)
     copy_mathjax(out)
     exporter = HTMLExporter(template_name="lab", mathjax_url=MATHJAX)

@@ -252,13 +252,14 @@ def test_compare_view_links_threshold_point_and_plots(tiny_world):
 
 
 def test_a_page_without_a_kernel_shows_the_widget_as_it_is(explorer):
-    """Jupyter gets the live widget; nbconvert (the course site) its state as HTML."""
+    """The course site's kernels display each view with its state as HTML, which nbconvert
+    shows; elsewhere (JupyterLab) a view displays as the plain widget."""
     import base64
 
     from nbconvert.filters.widgetsdatatypefilter import WidgetsDataTypeFilter
 
     explorer.set(stage="M_o", coloring="open-set", threshold=0.42)
-    bundle = explorer._repr_mimebundle_()
+    bundle = explorer.static_bundle()
     assert "application/vnd.jupyter.widget-view+json" in bundle
     page = bundle["text/html"]
     assert base64.b64encode(explorer.image.value).decode() in page  # the picture drawn now
@@ -266,4 +267,4 @@ def test_a_page_without_a_kernel_shows_the_widget_as_it_is(explorer):
     # with no widget state saved (no kernel), nbconvert picks the HTML, not the view
     assert WidgetsDataTypeFilter({})(bundle) == ["text/html"]
     explorer.set(threshold=0.9)
-    assert explorer._repr_mimebundle_()["text/html"] != page
+    assert explorer.static_bundle()["text/html"] != page

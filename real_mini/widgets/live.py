@@ -20,12 +20,16 @@ from __future__ import annotations
 import base64
 import html
 import io
+import os
 import threading
 
 import numpy as np
 
 #: seconds the drawing thread waits for a new control value before it ends
 IDLE_EXIT_S = 60.0
+#: set in the environment of a kernel whose notebook becomes a static page (the course
+#: site): each view is then displayed with its static HTML too
+STATIC_PAGE = "REAL_MINI_STATIC_PAGE"
 
 
 def swatches_html(legend: list) -> str:
@@ -134,10 +138,18 @@ class LiveView:
             self.refresh()  # also when a value was refused: what did change is drawn
         return self
 
-    def _repr_mimebundle_(self, **kwargs) -> dict:
-        """The live widget, and its current state as static HTML for a page with no kernel
-        (the course site, a notebook viewer): Jupyter shows the widget, nbconvert the HTML."""
-        bundle = self.widget._repr_mimebundle_(**kwargs)
+    def _ipython_display_(self) -> None:
+        from IPython.display import display
+
+        if os.environ.get(STATIC_PAGE):
+            display(self.static_bundle(), raw=True)
+        else:
+            display(self.widget)
+
+    def static_bundle(self) -> dict:
+        """The widget's display data plus its current state as static HTML, which nbconvert
+        shows where no widget state is saved (a page without a kernel)."""
+        bundle = self.widget._repr_mimebundle_()
         bundle["text/html"] = static_html(self.widget)
         return bundle
 
