@@ -265,7 +265,9 @@ def _run_all(d, lab, notebook: str) -> None:
     one, and check that every cell ran and none shows an error."""
     from selenium.webdriver.common.by import By
 
-    d.get(f"{lab['base']}/lab/tree/{notebook}?token={lab['token']}")
+    # ?reset: a fresh workspace, so the tabs of the previous tests' notebooks are not
+    # restored beside this one (their prompts and kernels made Run All look started)
+    d.get(f"{lab['base']}/lab/tree/{notebook}?reset&token={lab['token']}")
     _wait(lambda: _js(d, f"const p = {SHOWN}; return !!p && p.querySelectorAll('.jp-CodeCell')"
                          f".length > 5 && p.textContent.includes('{int(notebook[:2])}. ')"),
           90, "the notebook to open")
