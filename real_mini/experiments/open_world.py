@@ -72,14 +72,14 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
     init, rounds = oseg["checkpoints"]["open-real"], []
     for k in range(1, len(split.novel) + 1):
         # each round flags with its own model's λ_th, picked on val
-        rule = "f1" if proto.discovery_tpr is None else "tpr"
-        threshold = pick_model_threshold(load_checkpoint(init)[0], val, split, device, rule,
-                                         tpr=proto.discovery_tpr or 0.95)
+        recall = {} if proto.discovery_tpr is None else {"rule": "tpr",
+                                                          "tpr": proto.discovery_tpr}
+        threshold = pick_model_threshold(load_checkpoint(init)[0], val, split, device, **recall)
         labels, stats = discovery_round(init, train_set, split, k, threshold,
                                         min_points=proto.discovery_min_points, device=device)
         stats["threshold"] = threshold
-        stats["discovery"] = {"rule": "best val F1" if rule == "f1" else
-                              f"{100 * proto.discovery_tpr:.0f} % val TPR",
+        stats["discovery"] = {"rule": f"{100 * proto.discovery_tpr:.0f} % val TPR" if recall
+                              else "best val F1",
                               "min_points": proto.discovery_min_points}
         label_file = save_labels(runs / f"loop-{k}-labels.npz", labels)
         cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / f"loop-{k}"),

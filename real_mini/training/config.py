@@ -27,9 +27,10 @@ from typing import NamedTuple
 
 from real_mini.errors import ConfigError
 from real_mini.training.incremental import IL_METHODS
+from real_mini.training.synthesis import MODES
 
 STAGES = ("closed", "open", "upper", "incremental")
-SYNTHESIS_MODES = ("plain", "ground", "none")
+SYNTHESIS_MODES = (*MODES, "none")  # "none": no synthesis
 #: p_syn when a config leaves it None: the paper's 0.5 in OSeg, the reference code's 0.2 in
 #: incremental learning (docs/decisions.md, "IL loss")
 P_SYN = {"open": 0.5, "incremental": 0.2}
@@ -47,7 +48,8 @@ class Synthesis:
 
     def __post_init__(self) -> None:
         if self.mode not in SYNTHESIS_MODES:
-            raise ConfigError(f"synthesis {self.mode!r} unknown; use plain, ground or none")
+            raise ConfigError(f"synthesis {self.mode!r} unknown; use one of "
+                              f"{', '.join(SYNTHESIS_MODES)}")
 
 
 @dataclass(frozen=True)

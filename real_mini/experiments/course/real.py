@@ -50,8 +50,8 @@ def real_results() -> dict:
 
 def real_split_sizes() -> dict[str, int] | None:
     """Scans per split of the real study: from its result, else from the real root."""
-    if RESULTS.is_file() and "scans" in real_results():
-        return real_results()["scans"]
+    if RESULTS.is_file() and "scans" in (result := real_results()):
+        return result["scans"]
     root = real_root()
     if root is None:
         return None
