@@ -47,7 +47,9 @@ COMPARE_NOTEBOOK = "05_incremental_learning.ipynb"  # the M_c | M_o | M_i compar
 ARTIFACTS = REPO / "test-artifacts" / "browser"
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
-pytestmark = pytest.mark.slow
+# past every wait inside a test (Run All: 900 s): a browser call that never returns fails
+# its test after 20 minutes instead of holding CI until its limit
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1200)]
 
 
 def _need_browser() -> None:

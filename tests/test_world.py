@@ -44,6 +44,17 @@ def test_same_seed_same_scan_other_seed_differs() -> None:
     assert len(a) != len(c) or not np.array_equal(a.points, c.points)
 
 
+@pytest.mark.parametrize("world", ["kitti", "nuscenes"])
+def test_a_street_gap_before_the_street_starts_is_generated(world: str) -> None:
+    # train scan 150 of seed 0 draws a gap between buildings that ends before its street
+    # starts; it raised "high - low < 0" from numpy, so no world of 151 train scans could
+    # be made
+    from real_mini.data.generate import scan_seed
+
+    scan = generate_scan(world_config(world), scan_seed(0, 0, 150))
+    assert len(scan) > 0 and np.isfinite(scan.points).all()
+
+
 @pytest.mark.parametrize("world,lo,hi", [("kitti", 85_000, 135_000), ("nuscenes", 22_000, 40_000)])
 def test_scan_arrays_are_well_formed(scans, world: str, lo: int, hi: int) -> None:
     cfg = world_config(world)

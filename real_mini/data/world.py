@@ -165,7 +165,9 @@ def _street(soup, rng, cfg, hw, sides, intervals, road_range, lanes, style, is_m
                         soup.add(v, f, "fence", rng.uniform(0.15, 0.4))
                     elif u < 0.75 and x1 - xl > 2:
                         place_hedge(soup, rng, xl, x1, s * (yf + 0.5), hc, rng.uniform(0.8, 1.6))
-                    for _ in range(rng.poisson(2.5 if style != "urban" else 1.2)):
+                    trees = rng.poisson(2.5 if style != "urban" else 1.2)
+                    # a gap that ends before the street does: nothing of it to plant
+                    for _ in range(trees if x1 >= xl else 0):
                         place_tree(soup, rng, rng.uniform(xl, x1),
                                    s * (yf + rng.uniform(2, 15)), hc)
                     x = x1
