@@ -174,3 +174,17 @@ def test_a_third_world_is_one_registry_entry(tmp_path):
     finally:
         WORLDS.pop("toy", None)
         SPLITS.pop("toy", None)
+
+
+def test_an_interrupted_world_names_the_fix(tmp_path) -> None:
+    from real_mini.data.generate import generate_world
+
+    sizes = {"train": 1, "val": 0, "test": 0}
+    root = generate_world("kitti", tmp_path / "w", sizes, progress=False)
+    (root / "realmini_index.json").unlink()  # what a generation stopped before its end leaves
+    with pytest.raises(ConfigError, match="interrupted.*--force"):
+        generate_world("kitti", root, sizes, progress=False)
+    again = generate_world("kitti", root, sizes, force=True, progress=False)
+    assert (again / "realmini_index.json").is_file()
+    with pytest.raises(ConfigError, match="other settings"):
+        generate_world("kitti", root, {"train": 2, "val": 0, "test": 0}, progress=False)

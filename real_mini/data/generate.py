@@ -54,7 +54,9 @@ def generate_world(
                 "pass --force to overwrite it or choose another --out"
             )
     elif root.is_dir() and any(root.iterdir()) and not force:
-        raise ConfigError(f"{root} exists and is not a real-mini world; choose an empty --out")
+        raise ConfigError(f"{root} exists and holds no {formats.INDEX_NAME}: not a real-mini "
+                          "world, or one whose generation was interrupted; choose an empty --out, "
+                          "or pass --force to generate the world there")
     config = world_config(world)
     index: dict = {"format": fmt, "world": world, "settings": settings, "splits": {}, "scans": {}}
     jobs = [(k, name, i) for k, name in enumerate(SPLIT_NAMES) for i in range(sizes.get(name, 0))]
