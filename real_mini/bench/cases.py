@@ -198,6 +198,33 @@ def bench_model(repeats: int) -> dict:
     return out
 
 
+def inference_samples(backbone: str, threads: int, repeats: int) -> list[float]:
+    """Seconds per inference of one KITTI-world scan (scan 0) by a fresh ``backbone`` model."""
+    import torch
+
+    torch.set_num_threads(threads)
+    return repeat(inference_fn(_model(backbone), kitti_scan(0).points), repeats, warmup=1)
+
+
+def inference_under_policy(backbone: str, threads: int, repeats: int, policy: str) -> dict:
+    """:func:`inference_samples` in a child process with ``OMP_WAIT_POLICY=policy``.
+
+    OpenMP reads the policy once, when torch loads, so another policy needs another
+    process. ``ACTIVE`` (threads spin between parallel regions) suits a machine that runs
+    only the model; real-mini's ``PASSIVE`` default suits a shared one (``real_mini/__init__``).
+    """
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, sys; from real_mini.bench.cases import inference_samples; "
+            "print(json.dumps(inference_samples(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]))))")
+    env = {**os.environ, "OMP_WAIT_POLICY": policy}
+    out = subprocess.run([sys.executable, "-c", code, backbone, str(threads), str(repeats)],
+                         env=env, capture_output=True, text=True, check=True)
+    return _scale(summarize(json.loads(out.stdout.strip().splitlines()[-1])), 1e3)
+
+
 def _bench_one(name: str, threads: int, scans, labels, repeats: int) -> dict:
     from real_mini.model.fusion import fold_batchnorm
 
@@ -209,6 +236,9 @@ def _bench_one(name: str, threads: int, scans, labels, repeats: int) -> dict:
     inf_peak = peak_rss_since_reset_gb()
     # the same model with its BatchNorms folded into the layers before them (model/fusion.py)
     folded = repeat(inference_fn(fold_batchnorm(model), scans[0].points), repeats, warmup=1)
+    # at 2+ threads the wait policy matters: the same inference with spinning threads
+    active = (inference_under_policy(name, threads, repeats, "ACTIVE")
+              if threads > 1 and os.environ.get("OMP_WAIT_POLICY") != "ACTIVE" else None)
     closed = _model(name, num_redundant=0)
     step = train_step_fn(closed, [s.points for s in scans], labels, batch_size=2)
     reset_peak_rss()
@@ -219,6 +249,8 @@ def _bench_one(name: str, threads: int, scans, labels, repeats: int) -> dict:
         "parameters": model.num_parameters(), "points": len(scans[0]),
         "inference_ms": _scale(summarize(inf), 1e3),
         "inference_folded_ms": _scale(summarize(folded), 1e3),
+        **({"inference_active_ms": active} if active else {}),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "(unset)"),
         "train_batch": 2, "train_s_per_batch": summarize(tr),
         "train_scans_per_s": 2 / statistics.median(tr),
         "rss_before_gb": rss0, "peak_rss_gb": peak_rss_gb(),

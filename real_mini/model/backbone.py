@@ -160,7 +160,18 @@ class RangeUNet(nn.Module):
             skip = skips.pop()
             x = F.interpolate(x, size=skip.shape[-2:], mode="nearest")
             x = block(torch.cat([x, skip], dim=1))
-        return self.fuse(torch.cat([gather_pixels(x, enc.flat), enc.point], dim=1))
+        return self.fuse_point(gather_pixels(x, enc.flat), enc.point)
+
+    def fuse_point(self, pixel: torch.Tensor, point: torch.Tensor) -> torch.Tensor:
+        """:attr:`fuse` of ``[pixel, point]``. Outside training its linear layer runs as two
+        products summed in place: the same function without the (n, 48) concatenation,
+        which with its strided copy of the gathered pixels cost a fifth of a scan's
+        inference (benchmarks/README.md, "model")."""
+        if self.training:
+            return self.fuse(torch.cat([pixel, point], dim=1))
+        linear, c = self.fuse[0], pixel.shape[1]
+        out = torch.addmm(linear.bias, pixel, linear.weight[:, :c].t())
+        return self.fuse[1:](out.addmm_(point, linear.weight[:, c:].t()))
 
     def forward(self, points: torch.Tensor, batch: torch.Tensor, batch_size: int,
                 subset: torch.Tensor | None = None) -> torch.Tensor:
