@@ -51,3 +51,18 @@ def test_committed_tables_are_rendered_from_the_committed_results_json():
                                          f"results_{mode}.md"
             checked += 1
     assert checked >= 5  # Tab. 1 and IL of both worlds, and the loop
+
+
+def test_committed_benchmark_tables_are_rendered_from_their_json():
+    """benchmarks/results/**/bench.md holds the rows its bench.json renders to (the JSON
+    keeps its keys sorted, so the rows are compared as a set of lines)."""
+    import json
+
+    from real_mini.bench.report import markdown
+
+    folders = sorted(p.parent for p in (REPO / "benchmarks" / "results").rglob("bench.json"))
+    assert folders
+    for folder in folders:
+        rendered = markdown(json.loads((folder / "bench.json").read_text()))
+        assert sorted(rendered.splitlines()) == sorted((folder / "bench.md").read_text()
+                                                       .splitlines()), folder
