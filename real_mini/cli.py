@@ -186,7 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--val", type=int, default=8)
     g.add_argument("--test", type=int, default=12)
     g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--force", action="store_true", help="overwrite a world of other settings")
+    g.add_argument("--force", action="store_true",
+                   help="overwrite a world of other settings, or generate into a folder "
+                   "without a world index (an interrupted generation)")
     g.set_defaults(func=_generate)
 
     s = sub.add_parser("stats", help="realism report: synthetic scans vs real SemanticKITTI")

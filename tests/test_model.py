@@ -188,16 +188,21 @@ def test_folded_batchnorm_computes_the_same_logits_and_leaves_the_model_alone(ba
 
 @pytest.mark.parametrize("backbone", ["range_resunet", "range_unet"])
 def test_the_split_fusion_of_inference_is_the_concatenated_one(backbone):
-    """Outside training the fuse layer runs as two products; it is the same function."""
+    """Outside training the fuse layer runs as two products; it is the same function, with
+    its BatchNorm and folded into the linear layer."""
+    from real_mini.model.fusion import fold_batchnorm
+
     torch.manual_seed(0)
     bb = RealNet(ModelConfig(num_classes=18, num_redundant=3, backbone=backbone, **SMALL)).backbone
     pixel, point = torch.randn(300, 8).t().contiguous().t(), torch.randn(300, 32)
     bb.train()
     bb.fuse(torch.cat([pixel, point], dim=1))  # BatchNorm statistics away from their start
     bb.eval()
+    folded = fold_batchnorm(bb)
     with torch.no_grad():
-        assert torch.allclose(bb.fuse_point(pixel, point),
-                              bb.fuse(torch.cat([pixel, point], dim=1)), atol=1e-5)
+        concatenated = bb.fuse(torch.cat([pixel, point], dim=1))
+        assert torch.allclose(bb.fuse_point(pixel, point), concatenated, atol=1e-5)
+        assert torch.allclose(folded.fuse_point(pixel, point), concatenated, atol=1e-5)
 
 
 def test_gather_pixels_matches_indexing_for_a_batch_of_two():

@@ -66,3 +66,15 @@ def test_committed_benchmark_tables_are_rendered_from_their_json():
         rendered = markdown(json.loads((folder / "bench.json").read_text()))
         assert sorted(rendered.splitlines()) == sorted((folder / "bench.md").read_text()
                                                        .splitlines()), folder
+
+
+def test_a_failed_active_policy_measurement_is_a_row_that_says_so():
+    import json
+
+    from real_mini.bench.report import markdown
+
+    r = json.loads((REPO / "benchmarks" / "results" / "model" / "bench.json").read_text())
+    run = next(b for b in r["model"].values() if "inference_active_ms" in b)
+    run["inference_active_ms"] = {"error": "inference ... failed (exit 1): boom"}
+    row = next(line for line in markdown(r).splitlines() if "OMP_WAIT_POLICY=ACTIVE" in line)
+    assert "not measured" in row and "boom" in row

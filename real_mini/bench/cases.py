@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 import os
 import statistics
+import subprocess
 import time
 from pathlib import Path
 
@@ -214,15 +215,19 @@ def inference_under_policy(backbone: str, threads: int, repeats: int, policy: st
     only the model; real-mini's ``PASSIVE`` default suits a shared one (``real_mini/__init__``).
     """
     import json
-    import subprocess
     import sys
 
     code = ("import json, sys; from real_mini.bench.cases import inference_samples; "
             "print(json.dumps(inference_samples(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]))))")
     env = {**os.environ, "OMP_WAIT_POLICY": policy}
     out = subprocess.run([sys.executable, "-c", code, backbone, str(threads), str(repeats)],
-                         env=env, capture_output=True, text=True, check=True)
-    return _scale(summarize(json.loads(out.stdout.strip().splitlines()[-1])), 1e3)
+                         env=env, capture_output=True, text=True, timeout=600)
+    lines = out.stdout.strip().splitlines()
+    if out.returncode != 0 or not lines:
+        tail = " | ".join(out.stderr.strip().splitlines()[-3:]) or "no output"
+        raise RuntimeError(f"inference with OMP_WAIT_POLICY={policy} in a child process "
+                           f"failed (exit {out.returncode}): {tail}")
+    return _scale(summarize(json.loads(lines[-1])), 1e3)
 
 
 def _bench_one(name: str, threads: int, scans, labels, repeats: int) -> dict:
@@ -237,8 +242,12 @@ def _bench_one(name: str, threads: int, scans, labels, repeats: int) -> dict:
     # the same model with its BatchNorms folded into the layers before them (model/fusion.py)
     folded = repeat(inference_fn(fold_batchnorm(model), scans[0].points), repeats, warmup=1)
     # at 2+ threads the wait policy matters: the same inference with spinning threads
-    active = (inference_under_policy(name, threads, repeats, "ACTIVE")
-              if threads > 1 and os.environ.get("OMP_WAIT_POLICY") != "ACTIVE" else None)
+    active = None
+    if threads > 1 and os.environ.get("OMP_WAIT_POLICY", "").upper() != "ACTIVE":
+        try:
+            active = inference_under_policy(name, threads, repeats, "ACTIVE")
+        except (RuntimeError, subprocess.TimeoutExpired) as e:  # the other rows still count
+            active = {"error": str(e)}
     closed = _model(name, num_redundant=0)
     step = train_step_fn(closed, [s.points for s in scans], labels, batch_size=2)
     reset_peak_rss()

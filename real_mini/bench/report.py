@@ -90,12 +90,16 @@ def markdown(r: dict) -> str:
                         f"{b['inference_ms']['median']:.0f} ms | "
                         f"{'yes' if f['median'] <= 100 else 'NO'} |")
         if "inference_active_ms" in b:
-            a = b["inference_active_ms"]
-            rows.append(f"| inference, {name}, `OMP_WAIT_POLICY=ACTIVE` (a machine that runs "
-                        f"only the model) | {_fmt(a, ' ms', 0)} | <= 100 ms | "
-                        f"{b.get('omp_wait_policy', 'PASSIVE')} (the default, for shared "
-                        f"machines): {b['inference_ms']['median']:.0f} ms | "
-                        f"{'yes' if a['median'] <= 100 else 'NO'} |")
+            a, policy = b["inference_active_ms"], b.get("omp_wait_policy", "PASSIVE")
+            label = (f"| inference, {name}, `OMP_WAIT_POLICY=ACTIVE` (a machine that runs "
+                     f"only the model) | ")
+            if "error" in a:
+                rows.append(label + f"not measured: {a['error']} | <= 100 ms | - | - |")
+            else:
+                note = " (the default, for shared machines)" if policy == "PASSIVE" else ""
+                rows.append(label + f"{_fmt(a, ' ms', 0)} | <= 100 ms | {policy}{note}: "
+                            f"{b['inference_ms']['median']:.0f} ms | "
+                            f"{'yes' if a['median'] <= 100 else 'NO'} |")
         rows.append(f"| training, {name}, batch of 2 scans (fwd + bwd + Adam) | "
                     f"{b['train_scans_per_s']:.2f} scans/s; "
                     f"{_fmt(b['train_s_per_batch'], ' s/batch', 2)} | (none) | {ref_tr} | - |")

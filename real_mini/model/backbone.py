@@ -164,9 +164,9 @@ class RangeUNet(nn.Module):
 
     def fuse_point(self, pixel: torch.Tensor, point: torch.Tensor) -> torch.Tensor:
         """:attr:`fuse` of ``[pixel, point]``. Outside training its linear layer runs as two
-        products summed in place: the same function without the (n, 48) concatenation,
-        which with its strided copy of the gathered pixels cost a fifth of a scan's
-        inference (benchmarks/README.md, "model")."""
+        products summed in place: the same function without the (n, 48) concatenation and
+        its strided copy of the gathered pixels, about 5 ms of a scan's 100
+        (benchmarks/README.md, "Model")."""
         if self.training:
             return self.fuse(torch.cat([pixel, point], dim=1))
         linear, c = self.fuse[0], pixel.shape[1]
