@@ -23,6 +23,7 @@ from real_mini.data.dataset import LidarDataset, model_labels
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
 from real_mini.evaluation.metrics import (
+    TARGET_TPR,
     confusion_matrix,
     iou_per_class,
     miou,
@@ -114,7 +115,7 @@ def collect_methods(
 
 def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device: str = "cpu",
                          rule: str = "f1", method: str = "real", max_scans: int | None = None,
-                         tpr: float = 0.95) -> float:
+                         tpr: float = TARGET_TPR) -> float:
     """λ_th of Eq. 10 for THIS model on the val split: after IL step k the unknown score
     changes scale (λ_th of M_o and of M_1 can differ tenfold), so every model needs its own.
     With no unknown class left, returns 1.0 + max score (nothing is flagged). ``rule``:
@@ -124,7 +125,7 @@ def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device
     return threshold_of(c, rule, tpr)
 
 
-def threshold_of(c: Collected, rule: str = "f1", tpr: float = 0.95) -> float:
+def threshold_of(c: Collected, rule: str = "f1", tpr: float = TARGET_TPR) -> float:
     """λ_th from collected val scores (see :func:`pick_model_threshold`)."""
     if not (c.target == UNKNOWN).any():
         return float(c.score.max(initial=0.0)) + 1.0

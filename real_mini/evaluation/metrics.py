@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
+#: the operating point of FPR95, and the default of the target-TPR rule of λ_th
+TARGET_TPR = 0.95
+
 
 def confusion_matrix(target: np.ndarray, pred: np.ndarray, num_classes: int) -> np.ndarray:
     """(K, K) counts, rows = ground truth, columns = prediction; negative targets skipped."""
@@ -68,12 +71,12 @@ def open_set_metrics(is_unknown: np.ndarray, score: np.ndarray) -> dict[str, flo
     # PR curve starting at (recall 0, precision 1), like sklearn's precision_recall_curve
     aupr = float(np.trapezoid(np.r_[1.0, precision], np.r_[0.0, recall]))
     aupr_ap = float(np.sum(np.diff(np.r_[0.0, recall]) * precision))
-    fpr95 = float(fpr[1:][np.searchsorted(tp / n_pos, 0.95, side="left")])
+    fpr95 = float(fpr[1:][np.searchsorted(tp / n_pos, TARGET_TPR, side="left")])
     return {"auroc": auroc, "aupr": aupr, "aupr_ap": aupr_ap, "fpr95": fpr95}
 
 
 def pick_threshold(
-    is_unknown: np.ndarray, score: np.ndarray, rule: str = "f1", tpr: float = 0.95
+    is_unknown: np.ndarray, score: np.ndarray, rule: str = "f1", tpr: float = TARGET_TPR
 ) -> float:
     """λ_th of Eq. 10 chosen on validation data: best F1, or the score at a target TPR."""
     tp, fp, thr = binary_curve(np.asarray(is_unknown, bool), np.asarray(score, np.float64))

@@ -70,17 +70,16 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
     train_set, test = open_dataset(root, "train"), open_dataset(root, "test")
     val = open_dataset(root, "val")
     init, rounds = oseg["checkpoints"]["open-real"], []
+    recall = {} if proto.discovery_tpr is None else {"rule": "tpr", "tpr": proto.discovery_tpr}
+    discovery = {"rule": f"{100 * proto.discovery_tpr:.0f} % val TPR" if recall else "best val F1",
+                 "min_points": proto.discovery_min_points}
     for k in range(1, len(split.novel) + 1):
         # each round flags with its own model's λ_th, picked on val
-        recall = {} if proto.discovery_tpr is None else {"rule": "tpr",
-                                                          "tpr": proto.discovery_tpr}
         threshold = pick_model_threshold(load_checkpoint(init)[0], val, split, device, **recall)
         labels, stats = discovery_round(init, train_set, split, k, threshold,
                                         min_points=proto.discovery_min_points, device=device)
         stats["threshold"] = threshold
-        stats["discovery"] = {"rule": f"{100 * proto.discovery_tpr:.0f} % val TPR" if recall
-                              else "best val F1",
-                              "min_points": proto.discovery_min_points}
+        stats["discovery"] = dict(discovery)
         label_file = save_labels(runs / f"loop-{k}-labels.npz", labels)
         cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / f"loop-{k}"),
                           world=world, init=init, epochs=proto.il_epochs,
