@@ -74,8 +74,7 @@ def beam_elevations(cfg: SensorConfig) -> np.ndarray:
 
 
 @lru_cache(maxsize=8)
-def beam_directions(cfg: SensorConfig) -> np.ndarray:
-    """(n_beams * n_azimuth, 3) unit direction of every ray, ring by ring (read-only, cached)."""
+def _unit_directions(cfg: SensorConfig) -> np.ndarray:
     el = beam_elevations(cfg)
     az = np.arange(cfg.n_azimuth) * (2.0 * np.pi / cfg.n_azimuth)
     e, a = np.meshgrid(el, az, indexing="ij")
@@ -90,7 +89,7 @@ def _beam_el32(cfg: SensorConfig) -> np.ndarray:
 
 @lru_cache(maxsize=8)
 def _ray_tensor(cfg: SensorConfig) -> o3d.core.Tensor:
-    d = beam_directions(cfg)
+    d = _unit_directions(cfg)
     return o3d.core.Tensor(np.ascontiguousarray(np.concatenate([np.zeros_like(d), d], axis=1)))
 
 
@@ -116,7 +115,7 @@ def simulate(
 
     ``reflectivity`` is the per-triangle material albedo in [0, 1].
     """
-    dirs = beam_directions(cfg)
+    dirs = _unit_directions(cfg)
     rays = _ray_tensor(cfg)
 
     t0 = time.perf_counter()
@@ -135,37 +134,29 @@ def simulate(
     cos_all = np.abs(np.einsum("ij,ij->i", dirs, normals))
     ok = (t_hit < cfg.max_range) & (t_hit > cfg.min_range)  # inf (miss) fails the first test
     idx = np.nonzero(ok)[0]
+    r = t_hit[idx]
+    cos_inc = cos_all[idx]
     pid = prim[idx].astype(np.int64)
-    keep, r, rem = returns(cfg, t_hit[idx], cos_all[idx], reflectivity[pid],
-                           _beam_el32(cfg)[idx // cfg.n_azimuth], rng)
-    idx, pid = idx[keep], pid[keep]
-    xyz = dirs[idx] * r[:, None]
-    ring = (idx // cfg.n_azimuth).astype(np.int16)
-    return SensorReturn(xyz=xyz, remission=rem, ring=ring, primitive=pid, cast_seconds=cast_seconds)
 
-
-def returns(
-    cfg: SensorConfig, r: np.ndarray, cos_inc: np.ndarray, reflectivity: np.ndarray,
-    elevation_deg: np.ndarray, rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What the sensor makes of ray hits at range ``r`` (``cos_inc``: |cos| of the incidence
-    angle, ``reflectivity``: the surface albedo, ``elevation_deg``: the beam's elevation):
-    (indices of the hits that return, their noisy ranges, their remissions)."""
     # Lambert-like falloff, softened because KITTI remission is partly range/angle calibrated;
     # far returns come back weaker (residual range dependence of KITTI remission)
-    rem = reflectivity * (0.6 + 0.4 * cos_inc) / (1.0 + (r / cfg.range_atten) ** 2)
+    rem = reflectivity[pid] * (0.6 + 0.4 * cos_inc) / (1.0 + (r / cfg.range_atten) ** 2)
     # log-uniform speckle with the configured sigma (cheaper than a Gaussian draw)
-    u = rng.random(r.size, dtype=np.float32) - 0.5
+    u = rng.random(idx.size, dtype=np.float32) - 0.5
     rem = np.clip(rem * np.exp((cfg.remission_noise * 3.4641) * u), 0.0, 1.0).astype(np.float32)
+
+    el = _beam_el32(cfg)[idx // cfg.n_azimuth]
     p_drop = (
         cfg.drop_rate
         + cfg.grazing_drop * np.clip(1.0 - cos_inc / 0.12, 0.0, 1.0)
         + cfg.dark_drop * np.clip(1.0 - rem / 0.02, 0.0, 1.0)
         + 0.5 * np.clip((r - 0.7 * cfg.max_range) / (0.3 * cfg.max_range), 0.0, 1.0)
         + cfg.low_beam_loss * np.clip(
-            (cfg.low_beam_deg - elevation_deg)
-            / (cfg.low_beam_deg - _beam_el32(cfg)[-1] + 1e-6), 0.0, 1.0)
+            (cfg.low_beam_deg - el) / (cfg.low_beam_deg - _beam_el32(cfg)[-1] + 1e-6), 0.0, 1.0)
     )
-    keep = np.nonzero(rng.random(r.size, dtype=np.float32) >= p_drop)[0]
-    r = r[keep] + cfg.range_noise * rng.standard_normal(keep.size, dtype=np.float32)
-    return keep, r, rem[keep]
+    keep = np.nonzero(rng.random(idx.size, dtype=np.float32) >= p_drop)[0]
+    idx, r, rem, pid = idx[keep], r[keep], rem[keep], pid[keep]
+    r = r + cfg.range_noise * rng.standard_normal(r.size, dtype=np.float32)
+    xyz = dirs[idx] * r[:, None]
+    ring = (idx // cfg.n_azimuth).astype(np.int16)
+    return SensorReturn(xyz=xyz, remission=rem, ring=ring, primitive=pid, cast_seconds=cast_seconds)

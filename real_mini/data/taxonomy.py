@@ -170,11 +170,6 @@ def get_taxonomy(name: str) -> Taxonomy:
         ) from None
 
 
-#: the drivable and walkable ground of either taxonomy: where inserted unknowns stand
-GROUND = ("road", "parking", "sidewalk", "other-ground", "terrain", "driveable_surface",
-          "other_flat")
-
-
 @dataclass(frozen=True)
 class Split:
     """An open-world split (paper Sec. 5.1): old classes K_0, novel classes U, K_syn.
@@ -238,11 +233,6 @@ class Split:
 
     def model_ids(self, names: tuple[str, ...]) -> list[int]:
         return [self.model_classes.index(n) for n in names]
-
-    @property
-    def ground_ids(self) -> list[int]:
-        """Model ids of the old classes that are ground (:data:`GROUND`)."""
-        return self.model_ids(tuple(c for c in self.old if c in GROUND))
 
     def model_palette(self) -> np.ndarray:
         """(1 + C + n, 3) uint8 colours in model-id order; unknown is pink."""

@@ -30,8 +30,7 @@ from real_mini.training.incremental import IL_METHODS
 from real_mini.training.synthesis import MODES
 
 STAGES = ("closed", "open", "upper", "incremental")
-#: resize modes, ray-cast insertion ("mesh", alone or after a resize), or "none"
-SYNTHESIS_MODES = (*MODES, "mesh", *(f"{m}+mesh" for m in MODES), "none")
+SYNTHESIS_MODES = (*MODES, "none")  # "none": no synthesis
 #: p_syn when a config leaves it None: the paper's 0.5 in OSeg, the reference code's 0.2 in
 #: incremental learning (docs/decisions.md, "IL loss")
 P_SYN = {"open": 0.5, "incremental": 0.2}
@@ -42,7 +41,7 @@ class Synthesis:
     """Unknown objects made from known ones (Sec. 4.2) and the weight of their loss L_syn
     (Eq. 4, λ_syn of Eq. 8); read by the stages that synthesize (open, REAL IL)."""
 
-    mode: str = field(default="plain", metadata={"flag": "synthesis"})  # SYNTHESIS_MODES
+    mode: str = field(default="plain", metadata={"flag": "synthesis"})  # plain | ground | none
     p_syn: float | None = None  # None: P_SYN of the stage
     min_points: int = 20  # an instance with fewer points is never resized
     lambda_syn: float = 1.0
@@ -51,17 +50,6 @@ class Synthesis:
         if self.mode not in SYNTHESIS_MODES:
             raise ConfigError(f"synthesis {self.mode!r} unknown; use one of "
                               f"{', '.join(SYNTHESIS_MODES)}")
-
-    @property
-    def resize(self) -> str | None:
-        """The resize mode of Sec. 4.2 (plain | ground); None when nothing is resized."""
-        mode = self.mode.removesuffix("+mesh")
-        return mode if mode in MODES else None
-
-    @property
-    def inserts(self) -> bool:
-        """Whether ray-cast objects become unknowns (:mod:`~real_mini.training.insertion`)."""
-        return self.mode.endswith("mesh")
 
 
 @dataclass(frozen=True)

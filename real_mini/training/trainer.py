@@ -47,9 +47,8 @@ from tqdm.auto import tqdm
 
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_json_atomic
-from real_mini.data.sensor import SensorConfig
 from real_mini.data.taxonomy import Split, get_split
-from real_mini.data.worlds import World, get_world, world_for_format
+from real_mini.data.worlds import get_world, world_for_format
 from real_mini.errors import ConfigError, ResumeMismatch
 from real_mini.model.network import (
     ModelConfig,
@@ -64,7 +63,6 @@ from real_mini.training.batchnorm import keep_batchnorm_statistics, recompute_ba
 from real_mini.training.config import Incremental, Runtime, Synthesis, TrainConfig
 from real_mini.training.distributed import distributed_setup
 from real_mini.training.incremental import freeze_for_feature_extraction, lwf_loss
-from real_mini.training.insertion import insert_objects
 from real_mini.training.losses import class_weights, closed_loss, oseg_loss
 from real_mini.training.stages import Stage, stage_of
 from real_mini.training.synthesis import synthesize_unknowns
@@ -74,18 +72,14 @@ __all__ = ["Incremental", "Runtime", "Synthesis", "TrainConfig", "train", "train
            "train_incremental", "train_open", "train_upper"]
 
 
-def data_world(cfg: TrainConfig, data_format: str) -> World:
-    """The world whose sensor and range-image geometry fit the data: ``cfg.world``, or for
-    real data of another format the world of that format."""
-    world = get_world(cfg.world)
-    return world if world.format == data_format else world_for_format(data_format)
-
-
 def build_model(
     cfg: TrainConfig, split: Split, data_format: str
 ) -> tuple[RealNet, RealNet | None]:
     """The stage's model and, for incremental learning, the frozen previous model."""
-    geometry = data_world(cfg, data_format).geometry
+    world = get_world(cfg.world)  # real data of another format: that format's geometry
+    if world.format != data_format:
+        world = world_for_format(data_format)
+    geometry = world.geometry
     base = dict(geometry, **cfg.model)
     if cfg.stage == "closed":
         if not cfg.init:
@@ -134,30 +128,23 @@ def augment(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 def make_sample(
     scan, split: Split, cfg: TrainConfig, rng: np.random.Generator,
-    labels: np.ndarray | None = None, known: int = 0, sensor: SensorConfig | None = None,
+    labels: np.ndarray | None = None, known: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(points, model labels, synthesized mask) of one training scan.
 
-    ``labels`` overrides the stage's labels (the pseudo labels of REAL's IL); ``sensor`` is
-    the one inserted objects are seen by (default: the world's).
+    ``labels`` overrides the stage's labels (the pseudo labels of REAL's IL).
     """
     stage = stage_of(cfg)
     if labels is None:
         labels = model_labels(scan, split, stage.label_view(), step=cfg.il.step, known=known)
     points = scan.points
     syn = np.zeros(len(labels), bool)
-    if stage.synthesizes(cfg, split):
-        if cfg.syn.resize and scan.instance is not None:
-            res = synthesize_unknowns(
-                points, labels, scan.instance, split.model_ids(split.k_syn), rng,
-                p_syn=cfg.syn.p_syn, min_points=cfg.syn.min_points, mode=cfg.syn.resize,
-            )
-            points, labels, syn = res.points, res.labels, res.mask
-        if cfg.syn.inserts:
-            ins = insert_objects(points, labels, split.ground_ids,
-                                 (sensor or get_world(cfg.world).sensor), rng,
-                                 p_syn=cfg.syn.p_syn, synthesized=syn)
-            points, labels, syn = ins.points, ins.labels, ins.mask
+    if stage.synthesizes(cfg, split) and scan.instance is not None:
+        res = synthesize_unknowns(
+            points, labels, scan.instance, split.model_ids(split.k_syn), rng,
+            p_syn=cfg.syn.p_syn, min_points=cfg.syn.min_points, mode=cfg.syn.mode,
+        )
+        points, labels, syn = res.points, res.labels, res.mask
     if cfg.augment:
         points = augment(points, rng)
     return points, labels, syn
@@ -262,7 +249,6 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         data = data.subset(cfg.scans)
     n_scans = len(data) if cfg.max_scans is None else min(cfg.max_scans, len(data))
     model, teacher = build_model(cfg, split, data.format)
-    sensor = data_world(cfg, data.format).sensor
     model.to(cfg.runtime.device)
     known = teacher.config.num_promoted if teacher is not None else 0
     params = list(model.parameters())
@@ -332,7 +318,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
                    disable=rank > 0 or None)
         for idx in bar:
             points, y, syn, batch = collate([
-                make_sample(data[int(i)], split, cfg, rng, labels.get(int(i)), known, sensor)
+                make_sample(data[int(i)], split, cfg, rng, labels.get(int(i)), known)
                 for i in idx])
             subset = point_sample(len(points), cfg.point_fraction, rng)
             if subset is not None:
