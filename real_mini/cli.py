@@ -56,6 +56,24 @@ def _stats(a: argparse.Namespace) -> None:
         write_bytes_atomic(a.out, table.encode())
 
 
+def _index(a: argparse.Namespace) -> None:
+    from real_mini.data.dataset import open_dataset, parse_splits, write_kitti_index
+
+    if a.splits:
+        path = write_kitti_index(a.root, parse_splits(a.splits), force=a.force)
+        print(f"wrote {path}")
+    for name in ("train", "val", "test"):
+        try:
+            data = open_dataset(a.root, name)
+        except RealMiniError as e:
+            print(f"{name}: {e}")
+            continue
+        seqs = sorted({n.split("/")[0] for n in data.names()}) \
+            if data.format == "semantickitti" else []
+        where = f" (sequence{'s' * (len(seqs) > 1)} {', '.join(seqs)})" if seqs else ""
+        print(f"{name}: {len(data)} scan{'s' * (len(data) != 1)}{where}")
+
+
 def _render(a: argparse.Namespace) -> None:
     from real_mini.data.formats import read_nuscenes_points, read_semantickitti
     from real_mini.data.scan import Scan
@@ -204,6 +222,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "of the marginal statistics")
     s.add_argument("--out", default=None, help="also write the Markdown table here")
     s.set_defaults(func=_stats)
+
+    i = sub.add_parser("index", help="show the train / val / test splits of a data root, or "
+                       "write a SemanticKITTI root's splits (--splits)")
+    i.add_argument("root", help="a SemanticKITTI (sequences/) or nuScenes root, or a world")
+    i.add_argument("--splits", nargs="+", metavar="NAME=SEQS",
+                   help="sequences of each split, e.g. train=00-07,09-10 val=08 (test: val's "
+                   "unless given); writes ROOT/realmini_index.json, which every command reads")
+    i.add_argument("--force", action="store_true", help="replace an existing realmini_index.json")
+    i.set_defaults(func=_index)
 
     r = sub.add_parser("render", help="render a .bin / .pcd.bin scan to PNG, headless")
     r.add_argument("scan")

@@ -3,10 +3,11 @@ import json
 import numpy as np
 import pytest
 
+from real_mini.cli import main
 from real_mini.data import formats
-from real_mini.data.dataset import open_dataset
+from real_mini.data.dataset import open_dataset, parse_splits, write_kitti_index
 from real_mini.data.scan import Scan
-from real_mini.errors import FormatError
+from real_mini.errors import ConfigError, FormatError
 
 
 def _scan(n=100, seed=0):
@@ -103,3 +104,51 @@ def test_real_semantickitti_scans(real_root):
     data = open_dataset(real_root, "val")  # sequence 08
     assert data.format == "semantickitti" and len(data) == 1
     assert data[0].semantic is not None
+
+
+def _kitti_root(tmp_path, sequences):
+    rng = np.random.default_rng(0)
+    for seq in sequences:
+        for frame in range(2):
+            pts = rng.uniform(-20, 20, (50, 4)).astype(np.float32)
+            pts[:, 3] = rng.uniform(0, 1, 50)
+            formats.write_semantickitti(tmp_path, seq, frame, Scan(
+                pts, semantic=np.full(50, 40, np.uint32), instance=np.zeros(50, np.uint32)))
+    return tmp_path
+
+
+def test_parse_splits_ranges_lists_and_default_test():
+    splits = parse_splits(["train=00-02,05", "val=08"])
+    assert splits == {"train": ["00", "01", "02", "05"], "val": ["08"], "test": ["08"]}
+    assert parse_splits(["train=3", "val=4", "test=5"])["test"] == ["05"]
+    for bad, match in ((["train=00-0x", "val=08"], "not a sequence number"),
+                       (["train=05-02", "val=08"], "not a sequence number"),
+                       (["dev=00", "val=08"], "NAME=SEQUENCES"),
+                       (["train=00", "train=01", "val=08"], "twice"),
+                       (["train=00"], "no val split")):
+        with pytest.raises(ConfigError, match=match):
+            parse_splits(bad)
+
+
+def test_written_index_decides_the_splits_and_is_not_overwritten(tmp_path):
+    root = _kitti_root(tmp_path, ["00", "01", "08"])
+    assert len(open_dataset(root, "train")) == 4  # no index: the paper's splits, where present
+    write_kitti_index(root, parse_splits(["train=01", "val=00"]))
+    assert open_dataset(root, "train").names() == ["01/000000", "01/000001"]
+    assert open_dataset(root, "test").names() == ["00/000000", "00/000001"]
+    with pytest.raises(ConfigError, match="exists.*--force"):
+        write_kitti_index(root, parse_splits(["train=08", "val=00"]))
+    assert open_dataset(root, "train").names()[0] == "01/000000"  # left as it was
+    write_kitti_index(root, parse_splits(["train=08", "val=00"]), force=True)
+    assert open_dataset(root, "train").names()[0] == "08/000000"
+    with pytest.raises(FormatError, match="no velodyne/ folder for sequences 09"):
+        write_kitti_index(root, parse_splits(["train=09", "val=00"]), force=True)
+
+
+def test_index_command_prints_and_writes_the_splits(tmp_path, capsys):
+    root = _kitti_root(tmp_path, ["00", "08"])
+    assert main(["index", str(root), "--splits", "train=00", "val=08"]) == 0
+    out = capsys.readouterr().out
+    assert "train: 2 scans (sequence 00)" in out and "test: 2 scans (sequence 08)" in out
+    assert main(["index", str(root), "--splits", "train=08", "val=00"]) == 2
+    assert "--force" in capsys.readouterr().err

@@ -173,17 +173,70 @@ def read_index(root: Path) -> dict | None:
     return index
 
 
-def _kitti_index(root: Path) -> dict:
-    scans, splits = {}, {}
-    for name, seqs in KITTI_SPLITS.items():
-        present = [s for s in seqs if (root / "sequences" / s / "velodyne").is_dir()]
+def parse_splits(specs: list[str]) -> dict[str, list[str]]:
+    """SemanticKITTI sequences per split from ``NAME=SEQS`` items, SEQS a comma list of
+    sequences and inclusive ranges: ``["train=00-07,09-10", "val=08"]``. A missing test
+    split is the val split (the paper's protocol: val = test = 08)."""
+    splits: dict[str, list[str]] = {}
+    for spec in specs:
+        name, eq, seqs = spec.partition("=")
+        if not eq or name not in ("train", "val", "test") or not seqs:
+            raise ConfigError(f"--splits {spec!r}: write NAME=SEQUENCES with NAME train, val or "
+                              "test, e.g. train=00-07,09-10 val=08")
+        if name in splits:
+            raise ConfigError(f"--splits names {name!r} twice")
+        out: list[str] = []
+        for part in seqs.split(","):
+            lo, dash, hi = part.partition("-")
+            if not (lo.isdigit() and (not dash or hi.isdigit())) or (dash and int(hi) < int(lo)):
+                raise ConfigError(f"--splits {spec!r}: {part!r} is not a sequence number or a "
+                                  "range LOW-HIGH of them, e.g. 00-07")
+            out += [f"{i:02d}" for i in range(int(lo), int(hi if dash else lo) + 1)]
+        splits[name] = list(dict.fromkeys(out))
+    for need in ("train", "val"):
+        if need not in splits:
+            raise ConfigError(f"--splits has no {need} split; e.g. train=00-07,09-10 val=08")
+    splits.setdefault("test", splits["val"])
+    return splits
+
+
+def kitti_index(root: Path, splits: dict[str, list[str]] | None = None) -> dict:
+    """The index of a SemanticKITTI root: the scans of each split's sequences (``splits``:
+    sequences per split; None: the paper's, :data:`KITTI_SPLITS`, where present)."""
+    strict = splits is not None
+    present = sorted(p.parent.name for p in (root / "sequences").glob("*/velodyne"))
+    if strict:
+        missing = sorted({s for seqs in splits.values() for s in seqs} - set(present))
+        if missing:
+            raise FormatError(f"{root / 'sequences'}: no velodyne/ folder for sequences "
+                              f"{', '.join(missing)}; this root holds "
+                              f"{', '.join(present) or 'none'}")
+    scans, names_of = {}, {}
+    for name, seqs in (splits or KITTI_SPLITS).items():
         names = []
-        for p in formats.list_semantickitti(root, present):
+        for p in formats.list_semantickitti(root, [s for s in seqs if s in present]):
             key = f"{p.parent.parent.name}/{p.stem}"
             scans[key] = {"lidar": str(p.relative_to(root))}
             names.append(key)
-        splits[name] = names
-    return {"format": "semantickitti", "splits": splits, "scans": scans}
+        if strict and not names:
+            raise FormatError(f"{root}: split {name!r} (sequences {', '.join(seqs)}) holds no "
+                              "velodyne/*.bin scan")
+        names_of[name] = names
+    return {"format": "semantickitti", "splits": names_of, "scans": scans}
+
+
+def write_kitti_index(root: str | Path, splits: dict[str, list[str]], force: bool = False
+                      ) -> Path:
+    """Write ``root``'s index (:data:`~real_mini.data.formats.INDEX_NAME`) with ``splits``;
+    an existing index is replaced only with ``force``."""
+    root = Path(root)
+    if not (root / "sequences").is_dir():
+        raise FormatError(f"{root}: no 'sequences' folder; pass the SemanticKITTI dataset root")
+    path = root / formats.INDEX_NAME
+    if path.exists() and not force:
+        raise ConfigError(f"{path} exists (its splits decide); pass --force to replace it")
+    formats.write_json_atomic(path, kitti_index(root, splits))
+    return path
 
 
 def detect_format(root: Path) -> str:
@@ -208,7 +261,7 @@ def open_dataset(
     if index is None:
         fmt = format or detect_format(root)
         if fmt == "semantickitti":
-            index = _kitti_index(root)
+            index = kitti_index(root)
         else:
             versions = sorted(p.parent.name for p in root.glob("v1.0-*/lidarseg.json"))
             if not versions:
