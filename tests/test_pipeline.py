@@ -1,6 +1,7 @@
 """A tiny end-to-end run of both OSeg stages and the evaluation, through the CLI."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -273,6 +274,70 @@ def test_ablation_tables_show_val_next_to_test_and_mark_missing_val():
     assert "| plain (paper) | 10.0 | 10.0 | 10.0 | 11.0 | 12.0 | 13.0 |" in md
     assert "| ground-aware | 20.0 | 20.0 | 20.0 | – | – | – |" in md
     assert "| lambda_cal | 0.5 | 30.0 | 30.0 | 30.0 | 31.0 | 32.0 | 33.0 |" in md
+
+
+def test_sweep_points_spread_over_seeds_in_the_table_and_figure():
+    from real_mini.experiments.oseg import oseg_markdown
+    from real_mini.rendering.plots import sweep_plot
+
+    def row(x):
+        r = {"aupr": x, "aupr_ap": x, "auroc": x + 50, "fpr95": x, "miou_old": x,
+             "miou_novel": x, "miou": x, "threshold": 0.5}
+        return {**r, "val": dict(r)}
+
+    variants = {"real": row(10.0), "lambda_cal=0.1": row(10.0), "lambda_cal=0.5": row(30.0)}
+    seeds = {"real": {"1": row(12.0)}, "lambda_cal=0.1": {"1": row(12.0)},
+             "lambda_cal=0.5": {"1": row(34.0)}}
+    result = {"world": "kitti", "variants": variants, "variant_seeds": seeds, "timings_s": {},
+              "table1": {m: row(5.0) for m in ("closed", "msp", "maxlogit", "real")}}
+    md = oseg_markdown(result)
+    assert "test AUPR, 2 seeds | test AUROC, seeds |" in md
+    assert "| lambda_cal | 0.5 | 30.0 | 80.0 | 30.0 | 30.0 | 80.0 | 30.0 | 32.0 (30.0-34.0) | " \
+           "82.0 (80.0-84.0) |" in md
+    points = {"lambda_cal": [(float(k.split("=")[1]), [v, *seeds[k].values()])
+                             for k, v in variants.items() if "=" in k]}
+    fig = sweep_plot(points)
+    assert "2 training seeds" in fig.texts[0].get_text()
+    assert all(ax.containers for ax in fig.axes)  # a range bar per split and metric
+    lines = fig.axes[0].get_lines()
+    assert list(lines[0].get_ydata()) == [11.0, 32.0]  # the mean over seeds, test
+    del result["variant_seeds"]  # results of one seed: no spread columns, one point each
+    assert "seeds" not in oseg_markdown(result)
+    one = sweep_plot({"lambda_cal": [(0.5, [row(30.0)])]})
+    assert "one seed per point" in one.texts[0].get_text() and not one.axes[0].containers
+
+
+def test_a_protocol_with_sweep_seeds_trains_every_sweep_point_again(tiny_world, tmp_path,
+                                                                    monkeypatch):
+    from real_mini.experiments import oseg
+
+    class Stop(Exception):
+        pass
+
+    seen: list[TrainConfig] = []
+
+    def record(cfg, force=False):
+        seen.append(cfg)
+        return tmp_path / cfg.stage / "model.pt"
+
+    def stop(*a, **k):
+        raise Stop  # evaluation starts: the runs are all this test needs
+
+    proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, ablations=False,
+                          sweeps={"lambda_cal": [0.1, 0.5]}, sweep_seeds=(1, 2))
+    monkeypatch.setitem(oseg.PROTOCOLS, "probe", proto)
+    monkeypatch.setattr(oseg, "train_or_reuse", record)
+    monkeypatch.setattr(oseg, "open_dataset", stop)
+    with pytest.raises(Stop):
+        oseg.run_oseg("kitti", tmp_path, mode="probe", data=str(tiny_world), log=lambda *a: 0)
+    opens = {Path(c.out).name: c for c in seen if c.stage == "open"}
+    assert sorted(opens) == ["open-lambda_cal-0.5", "open-lambda_cal-0.5-seed1",
+                             "open-lambda_cal-0.5-seed2", "open-real", "open-real-seed1",
+                             "open-real-seed2"]
+    assert opens["open-real-seed2"].seed == 2 and opens["open-real"].seed == proto.seed
+    assert opens["open-real-seed1"].updated(seed=proto.seed, out=opens["open-real"].out) \
+        == opens["open-real"]  # only the seed differs
+    assert opens["open-lambda_cal-0.5-seed1"].lambda_cal == 0.5
 
 
 def test_every_stage_of_a_protocol_trains_with_its_lovasz_weight(tiny_world, tmp_path,

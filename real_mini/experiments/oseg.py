@@ -48,6 +48,8 @@ class Protocol:
     upper_epochs: int
     sweeps: dict[str, list[float]] = field(default_factory=dict)  # Fig. 6: KITTI world only
     ablations: bool = True
+    # further training seeds of every sweep point, for Fig. 6's spread (the first is ``seed``)
+    sweep_seeds: tuple[int, ...] = ()
     il_epochs: int = 4
     il_head_lr_scale: float = 1.0  # TrainConfig.head_lr_scale of REAL's IL steps
     # weight of the Lovász-softmax term in every stage: fine-tuning M_c without the loss
@@ -83,7 +85,7 @@ PROTOCOLS = {
     # "IL schedule", "Lovász in the fine-tuning stages"); the train scans do not depend on
     # the val / test counts, so the trained models do not either
     "full": Protocol({"train": 60, "val": 40, "test": 48}, 32, 4, 32, sweeps=SWEEPS,
-                     il_epochs=16, lovasz=1.0,
+                     sweep_seeds=(1, 2), il_epochs=16, lovasz=1.0,
                      recipe={"kitti": {"lambda_syn": 3.0},
                              "nuscenes": {"synthesis": "ground", "p_syn": 0.8}}),
 }
@@ -146,10 +148,10 @@ def run_oseg(
     runs = out / "runs" / world
 
     def cfg(name: str, stage: str, epochs: int, **kw) -> TrainConfig:
-        return TrainConfig.from_dict(dict(
-            stage=stage, data=str(root), out=str(runs / name), world=world, epochs=epochs,
-            batch_size=proto.batch_size, seed=proto.seed, device=device, lovasz=proto.lovasz,
-            **kw))
+        return TrainConfig.from_dict({
+            "stage": stage, "data": str(root), "out": str(runs / name), "world": world,
+            "epochs": epochs, "batch_size": proto.batch_size, "seed": proto.seed,
+            "device": device, "lovasz": proto.lovasz, **kw})
 
     t0 = time.time()
     closed = train_or_reuse(cfg("closed", "closed", proto.closed_epochs, init=closed_init),
@@ -184,6 +186,15 @@ def run_oseg(
                 **kw)
         open_ckpts[name] = train_or_reuse(c, force)
     timings["train open"] = time.time() - t0
+    # Fig. 6's spread: every sweep point (the recipe included) again with further seeds
+    points = [k for k in open_runs if k == "real" or "=" in k] if sweeps else []
+    t0 = time.time()
+    seeded = {(name, s): train_or_reuse(cfg(f"open-{name.replace('=', '-')}-seed{s}", "open",
+                                            proto.open_epochs, init=str(closed),
+                                            **{**open_runs[name], "seed": s}), force)
+              for name in points for s in proto.sweep_seeds}
+    if seeded:
+        timings["train open, further seeds"] = time.time() - t0
 
     t0 = time.time()
     val, test = open_dataset(root, "val"), open_dataset(root, "test")
@@ -207,11 +218,23 @@ def run_oseg(
     for name in aliases:
         variants[name] = variants["real"]
     timings["evaluate"] = time.time() - t0
+    t0 = time.time()
+    variant_seeds: dict[str, dict[str, dict]] = {}
+    for (name, s), path in seeded.items():
+        model, _ = load_checkpoint(path, split=split, stage="open")
+        row = evaluate_methods(model, val, test, split, ["real"], device)["real"][0]
+        variant_seeds.setdefault(name, {})[str(s)] = row
+    for name in aliases:
+        if "=" in name and "real" in variant_seeds:
+            variant_seeds[name] = variant_seeds["real"]
+    if seeded:
+        timings["evaluate, further seeds"] = time.time() - t0
 
     result = {"world": world, "mode": mode, "data": str(root), "table1": rows,
               "checkpoints": {"closed": str(closed), **({"upper": str(upper)} if upper else {}),
                               **{f"open-{k}": str(v) for k, v in open_ckpts.items()}},
-              "variants": variants}
+              "variants": variants,
+              **({"variant_seeds": variant_seeds} if variant_seeds else {})}
     t0 = time.time()
     oseg_figures(result, out / "renders", device, collected)
     timings["figures"] = time.time() - t0
@@ -250,8 +273,10 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
                save_png(pr_roc_curves(scores), figs / f"pr_roc_{world}.png")]
     sweep_keys = sorted({k.split("=")[0] for k in result["variants"] if "=" in k})
     if sweep_keys:
-        points = {p: [(float(k.split("=")[1]), v) for k, v in result["variants"].items()
-                      if k.startswith(p + "=")] for p in sweep_keys}
+        seeds = result.get("variant_seeds", {})  # results written before the spread: none
+        points = {p: [(float(k.split("=")[1]), [v, *seeds.get(k, {}).values()])
+                      for k, v in result["variants"].items() if k.startswith(p + "=")]
+                  for p in sweep_keys}
         written.append(save_png(sweep_plot(points), figs / f"fig6_sweeps_{world}.png"))
     written.append(render_comparison(m_c, m_o, test, split, rows,
                                      figs / f"fig5_open_vs_closed_{world}.png", device))
@@ -301,6 +326,10 @@ def _metric_cells(r: dict) -> str:
     return " | ".join("–" if c is None else f"{c:.1f}" for c in cells) + " |"
 
 
+def _spread(values: list[float]) -> str:
+    return f"{np.mean(values):.1f} ({min(values):.1f}-{max(values):.1f})"
+
+
 def ablation_markdown(result: dict) -> str:
     """Tab. 2 (M_c, L_cal alone, L_cal + L_syn from the same M_c on the same scans) and
     plain vs ground-aware synthesis, test and val, from a :func:`run_oseg` result."""
@@ -330,12 +359,24 @@ def oseg_markdown(result: dict) -> str:
         lines += ablation_markdown(result).splitlines() + [""]
     sweep_keys = sorted({k.split("=")[0] for k in variants if "=" in k})
     if sweep_keys:
+        seeds = result.get("variant_seeds", {})
+        spread = f" test AUPR, {len(seeds.get('real', {})) + 1} seeds | test AUROC, seeds |"
         lines += [f"### Fig. 6: sweeps, {world} world", "",
-                  "| Parameter | Value | " + _METRIC_HEAD, "|---|---|" + _METRIC_RULE]
+                  "| Parameter | Value | " + _METRIC_HEAD + (spread if seeds else ""),
+                  "|---|---|" + _METRIC_RULE + ("---|---|" if seeds else "")]
         for p in sweep_keys:
             for k in sorted((k for k in variants if k.startswith(p + "=")),
                             key=lambda k: float(k.split("=")[1])):
-                lines.append(f"| {p} | {k.split('=')[1]} | {_metric_cells(variants[k])}")
+                cells = _metric_cells(variants[k])
+                if seeds:
+                    rows_k = [variants[k], *seeds.get(k, {}).values()]
+                    cells += "".join(f" {_spread([r[m] for r in rows_k])} |"
+                                     for m in ("aupr", "auroc"))
+                lines.append(f"| {p} | {k.split('=')[1]} | {cells}")
+        if seeds:
+            lines += ["", "The seed columns: mean (lowest-highest) over the protocol's seed and "
+                      "its further sweep seeds, every run from the same M_c; the other columns "
+                      "are the protocol's seed."]
         lines.append("")
     t = result["timings_s"]  # in the order the stages ran (the JSON sorts its keys)
     order = ["data", "train closed", "train upper", "train open", "evaluate", "figures"]

@@ -78,25 +78,37 @@ def pr_roc_curves(scores: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure
     return fig
 
 
-def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, dict]]]) -> Figure:
+def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, Sequence[dict]]]]) -> Figure:
     """The paper's Fig. 6: AUPR, AUROC and mIoU_old against each swept hyper-parameter.
 
-    One row per metric with its own zoomed axis (the differences are a few points),
-    test solid and val dashed (val is where a value would be chosen); one seed each.
+    ``sweeps`` maps a parameter to its points, each (value, one result row per training
+    seed). One row per metric with its own zoomed axis (the differences are a few points),
+    test solid and val dashed (val is where a value would be chosen); with several seeds the
+    line is their mean and the bar their lowest to highest.
     """
     metrics = (("aupr", "AUPR"), ("auroc", "AUROC"), ("miou_old", "mIoU_old"))
+    n_seeds = max(len(rows) for points in sweeps.values() for _, rows in points)
     fig = _figure(3.6 * len(sweeps), 6.4)
     axes = fig.subplots(len(metrics), len(sweeps), squeeze=False)
-    for col, (param, rows) in enumerate(sweeps.items()):
-        rows = sorted(rows, key=lambda r: r[0])
-        x = range(len(rows))
+    for col, (param, points) in enumerate(sweeps.items()):
+        points = sorted(points, key=lambda p: p[0])
+        x = np.arange(len(points))
         for row, (key, name) in enumerate(metrics):
             ax = axes[row, col]
-            ax.plot(x, [r[1][key] for r in rows], "o-", color="tab:blue", label="test")
-            if all("val" in r[1] for r in rows):
-                ax.plot(x, [r[1]["val"][key] for r in rows], "s--", color="tab:orange",
-                        label="val")
-            ax.set_xticks(list(x), [f"{r[0]:g}" for r in rows])
+            for split, style, colour, shift in (("test", "o-", "tab:blue", -0.04),
+                                                ("val", "s--", "tab:orange", 0.04)):
+                if split == "val" and not all("val" in r for _, rows in points for r in rows):
+                    continue
+                values = [[(r if split == "test" else r["val"])[key] for r in rows]
+                          for _, rows in points]
+                mean = np.array([np.mean(v) for v in values])
+                ax.plot(x + shift, mean, style, color=colour, label=split)
+                if n_seeds > 1:
+                    low = mean - [min(v) for v in values]
+                    high = np.array([max(v) for v in values]) - mean
+                    ax.errorbar(x + shift, mean, yerr=[low, high], fmt="none", ecolor=colour,
+                                capsize=3, alpha=0.7)
+            ax.set_xticks(list(x), [f"{p[0]:g}" for p in points])
             ax.margins(y=0.25)
             ax.grid(alpha=0.3)
             if col == 0:
@@ -105,8 +117,10 @@ def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, dict]]]) -> Figure:
                 ax.set_xlabel(param)
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
-    fig.suptitle("sweeps around the protocol's recipe: one parameter changed at a time, "
-                 "one seed per point", fontsize=10)
+    seeds = (f"mean and range over {n_seeds} training seeds of M_o (one M_c)" if n_seeds > 1
+             else "one seed per point")
+    fig.suptitle(f"sweeps around the protocol's recipe: one parameter changed at a time, "
+                 f"{seeds}", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
     return fig
 
