@@ -324,7 +324,7 @@ def test_a_protocol_with_sweep_seeds_trains_every_sweep_point_again(tiny_world, 
         raise Stop  # evaluation starts: the runs are all this test needs
 
     proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, ablations=False,
-                          sweeps={"lambda_cal": [0.1, 0.5]}, sweep_seeds=(1, 2))
+                          sweeps={"lambda_cal": [0.5]}, sweep_seeds=(1, 2))
     monkeypatch.setitem(oseg.PROTOCOLS, "probe", proto)
     monkeypatch.setattr(oseg, "train_or_reuse", record)
     monkeypatch.setattr(oseg, "open_dataset", stop)

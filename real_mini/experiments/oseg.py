@@ -173,7 +173,7 @@ def run_oseg(
         for synthesis in ("plain", "ground"):
             variants_of[synthesis] = {**centre, "synthesis": synthesis}
     for param, values in sweeps.items():
-        for v in values:
+        for v in sorted({*values, centre[param]}):  # the recipe's own value is a point too
             variants_of[f"{param}={v:g}"] = {
                 **centre, param: int(v) if param == "num_redundant" else v}
     # a variant equal to the recipe is the "real" run itself
