@@ -23,6 +23,14 @@ def test_samples_are_regenerated_byte_for_byte(world, tmp_path):
 
             a, b = np.load(shipped / rel)["data"], np.load(fresh / rel)["data"]
             assert (a == b).all(), rel
+        elif rel.suffix == ".bin" and "velodyne" in rel.parts or rel.name.endswith(".pcd.bin"):
+            # float32 points: Open3D's ray casting rounds the last bits differently on other
+            # CPUs (1.5e-5 m on an AVX2-only one), so equal to well under a millimetre
+            import numpy as np
+
+            a = np.fromfile(shipped / rel, np.float32)
+            b = np.fromfile(fresh / rel, np.float32)
+            assert a.shape == b.shape and np.allclose(a, b, rtol=0, atol=1e-4), rel
         else:
             assert (shipped / rel).read_bytes() == (fresh / rel).read_bytes(), rel
 
