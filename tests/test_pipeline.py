@@ -208,16 +208,26 @@ def test_point_fraction_must_be_a_share():
             TrainConfig(stage="closed", data="d", out="o", point_fraction=bad)
 
 
-def test_head_rate_scale_must_be_positive_and_sets_the_head_group(tiny_world, tmp_path):
-    from real_mini.errors import ConfigError
-
-    with pytest.raises(ConfigError, match="head_lr_scale"):
-        TrainConfig(stage="closed", data="d", out="o", head_lr_scale=0.0)
-    out = tmp_path / "c"
-    train(TrainConfig(stage="closed", data=str(tiny_world), out=str(out), epochs=1,
-                      max_scans=1, model=SMALL, head_lr_scale=5.0, lr=1e-3))
+def test_rc_rate_scale_must_be_positive_and_reaches_only_the_redundancy_classifiers(
+        tiny_world, tmp_path):
     import torch
 
+    from real_mini.errors import ConfigError
+    from real_mini.model.network import ModelConfig, RealNet
+    from real_mini.training.trainer import optimizer_groups
+
+    with pytest.raises(ConfigError, match="rc_lr_scale"):
+        TrainConfig(stage="closed", data="d", out="o", rc_lr_scale=0.0)
+    model = RealNet(ModelConfig(num_classes=5, num_redundant=3, **SMALL))
+    base, rcs = optimizer_groups(model, list(model.parameters()), 1e-3, 30.0)
+    assert rcs["lr"] == pytest.approx(3e-2) and base["lr"] == pytest.approx(1e-3)
+    assert {id(p) for p in rcs["params"]} == {id(p) for p in model.head.redundant.parameters()}
+    assert {id(p) for p in model.head.normal.parameters()} <= {id(p) for p in base["params"]}
+    assert len(base["params"]) + len(rcs["params"]) == len(list(model.parameters()))
+    # a run saves the two groups' rates with its optimizer
+    out = tmp_path / "c"
+    train(TrainConfig(stage="closed", data=str(tiny_world), out=str(out), epochs=1,
+                      max_scans=1, model=SMALL, rc_lr_scale=5.0, lr=1e-3))
     groups = torch.load(out / "last.pt", weights_only=True)["optimizer"]["param_groups"]
     assert [g["initial_lr"] for g in groups] == [pytest.approx(1e-3), pytest.approx(5e-3)]
 

@@ -61,12 +61,12 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
     n = len(split.novel)
 
     def cfg(name: str, init: str, step: int, method: str = "real", **kw) -> TrainConfig:
-        # the raised head rate is REAL's: at x30 the baselines' new-class logit swamps the
+        # the raised RC rate is REAL's: at x30 the baselines' new-class logit swamps the
         # old classes (Feature extraction and LwF fell to mIoU_old 0; docs/decisions.md)
-        scale = proto.il_head_lr_scale if method == "real" else 1.0
+        scale = proto.il_rc_lr_scale if method == "real" else 1.0
         return TrainConfig.from_dict(dict(
             stage="incremental", data=str(root), out=str(runs / name), world=world, init=init,
-            step=step, epochs=proto.il_epochs, method=method, head_lr_scale=scale,
+            step=step, epochs=proto.il_epochs, method=method, rc_lr_scale=scale,
             batch_size=proto.batch_size, seed=proto.seed, device=device, lovasz=proto.lovasz,
             **kw))
 

@@ -83,7 +83,7 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
         label_file = save_labels(runs / f"loop-{k}-labels.npz", labels)
         cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / f"loop-{k}"),
                           world=world, init=init, epochs=proto.il_epochs,
-                          head_lr_scale=proto.il_head_lr_scale, batch_size=proto.batch_size,
+                          rc_lr_scale=proto.il_rc_lr_scale, batch_size=proto.batch_size,
                           seed=proto.seed, lovasz=proto.lovasz,
                           il=Incremental(step=k, novel_labels=str(label_file)),
                           runtime=Runtime(device=device))

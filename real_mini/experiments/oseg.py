@@ -25,6 +25,7 @@ from real_mini.errors import ConfigError, ResumeMismatch
 from real_mini.evaluation.evaluate import (
     collect_methods,
     evaluate_methods,
+    pick_model_threshold,
     predict_open,
     predict_scan,
     table1_markdown,
@@ -51,7 +52,7 @@ class Protocol:
     # further training seeds of every sweep point, for Fig. 6's spread (the first is ``seed``)
     sweep_seeds: tuple[int, ...] = ()
     il_epochs: int = 4
-    il_head_lr_scale: float = 1.0  # TrainConfig.head_lr_scale of REAL's IL steps
+    il_rc_lr_scale: float = 1.0  # TrainConfig.rc_lr_scale of REAL's IL steps
     # weight of the Lovász-softmax term in every stage: fine-tuning M_c without the loss
     # it learned with undid its small classes (docs/decisions.md, "Lovász in fine-tuning")
     lovasz: float = 0.0
@@ -78,7 +79,7 @@ SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
 DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
-                      il_epochs=3, il_head_lr_scale=30.0,
+                      il_epochs=3, il_rc_lr_scale=30.0,
                       recipe={"kitti": {"lambda_syn": 0.5}, "nuscenes": {"synthesis": "ground"}},
                       discovery_tpr=0.7, discovery_min_points=5),
     # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("M_c loss",
@@ -252,7 +253,7 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
     ``collected`` (test-split scores per method) is recomputed when not given,
     so ``real-mini figures --results DIR`` redraws everything from checkpoints.
     """
-    world, rows, ck = result["world"], result["table1"], result["checkpoints"]
+    world, ck = result["world"], result["checkpoints"]
     split = get_split(world)
     test = open_dataset(result["data"], "test")
     paths = {"closed": ck["closed"], "open": ck["open-real"], "upper": ck.get("upper")}
@@ -278,23 +279,35 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
                       for k, v in result["variants"].items() if k.startswith(p + "=")]
                   for p in sweep_keys}
         written.append(save_png(sweep_plot(points), figs / f"fig6_sweeps_{world}.png"))
-    written.append(render_comparison(m_c, m_o, test, split, rows,
+    written.append(render_comparison(m_c, m_o, open_dataset(result["data"], "val"), test, split,
                                      figs / f"fig5_open_vs_closed_{world}.png", device))
     return written
 
 
-def render_comparison(m_c, m_o, test: LidarDataset, split: Split, rows: dict, path: Path,
+#: Fig. 5 sets MSP and REAL to the same recall, each at the λ_th that flags this share of the
+#: val split's novel points: the panels then differ in what else a method flags. At each
+#: method's best-F1 λ_th (Tab. 1's mIoU columns) a near-chance score such as MSP's is best
+#: flagging nearly everything or nothing, and the figure compared two arbitrary recalls.
+FIG5_TPR = 0.5
+
+
+def render_comparison(m_c, m_o, val: LidarDataset, test: LidarDataset, split: Split, path: Path,
                       device: str = "cpu") -> Path:
-    """GT | closed-set | MSP open-set | REAL open-set on the test scan with most novel points."""
+    """GT | closed-set | MSP open-set | REAL open-set on the test scan with most novel points,
+    both open-set panels at the λ_th of :data:`FIG5_TPR` val recall."""
     scan = test[most_novel_scan(test, split)]
-    thresholds = {m: rows[m]["threshold"] or 0.5 for m in ("msp", "real")}
-    return save_png(comparison_figure(m_c, m_o, scan, split, thresholds, device), path)
+    thresholds = {m: pick_model_threshold(model, val, split, device, rule="tpr", method=m,
+                                          tpr=FIG5_TPR)
+                  for m, model in (("msp", m_c), ("real", m_o))}
+    return save_png(comparison_figure(m_c, m_o, scan, split, thresholds, device,
+                                      rule=f"{FIG5_TPR:.0%} val recall"), path)
 
 
 def comparison_figure(m_c, m_o, scan, split: Split, thresholds: dict[str, float],
-                      device: str = "cpu"):
+                      device: str = "cpu", rule: str = ""):
     """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) of one scan, at the λ_th
-    ``thresholds["msp"]`` / ``thresholds["real"]``."""
+    ``thresholds["msp"]`` / ``thresholds["real"]``; ``rule`` says in the titles how they
+    were picked."""
     gt = model_labels(scan, split, "eval")
     msp = predict_scan(m_c, scan, "msp", split.num_old, device)
     real = predict_scan(m_o, scan, "real", split.num_old, device)
@@ -309,8 +322,8 @@ def comparison_figure(m_c, m_o, scan, split: Split, thresholds: dict[str, float]
 
     labels = [gt, msp["pred"], open_msp, open_real]
     titles = ["ground truth (novel = unknown, pink)", "closed-set M_c",
-              f"MSP open-set (λ_th={th_msp:.2f})\n{flags(open_msp)}",
-              f"REAL open-set M_o (λ_th={th_real:.2f})\n{flags(open_real)}"]
+              f"MSP open-set (λ_th={th_msp:.2f}{rule and ', ' + rule})\n{flags(open_msp)}",
+              f"REAL open-set M_o (λ_th={th_real:.2f}{rule and ', ' + rule})\n{flags(open_real)}"]
     return prediction_panels(scan.xyz, labels, titles, split)
 
 

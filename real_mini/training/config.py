@@ -115,10 +115,11 @@ class TrainConfig:
     # range image): neighbouring points carry nearly the same gradient, and the per-point
     # layers are a third of a step (docs/decisions.md, "point sample")
     point_fraction: float = 0.25
-    # learning rate of the REAL head (normal and redundancy classifiers) relative to ``lr``.
-    # The quick protocol's short IL steps raise it: a promoted RC must overtake the old
-    # classes' logits within 72 steps (docs/decisions.md, "IL schedule")
-    head_lr_scale: float = 1.0
+    # learning rate of the redundancy classifiers g_re (the promoted ones included) relative
+    # to ``lr``; g_nm and the backbone keep ``lr``. The quick protocol's short IL steps raise
+    # it: a promoted RC must overtake the old classes' logits within a few dozen steps
+    # (docs/decisions.md, "IL schedule")
+    rc_lr_scale: float = 1.0
     max_scans: int | None = None
     scans: list[str] | None = None  # train on these scans of the train split only (names)
     num_redundant: int = 3  # r
@@ -159,8 +160,8 @@ class TrainConfig:
             raise ConfigError("epochs and batch_size must be >= 1")
         if not 0 < self.point_fraction <= 1:
             raise ConfigError(f"point_fraction must be in (0, 1], got {self.point_fraction}")
-        if self.head_lr_scale <= 0:
-            raise ConfigError(f"head_lr_scale must be > 0, got {self.head_lr_scale}")
+        if self.rc_lr_scale <= 0:
+            raise ConfigError(f"rc_lr_scale must be > 0, got {self.rc_lr_scale}")
         if self.lovasz < 0:
             raise ConfigError(f"lovasz must be >= 0, got {self.lovasz}")
         il_real = self.stage == "incremental" and self.il.method == "real"

@@ -24,7 +24,7 @@ reusable in :mod:`real_mini.training.runs`.
 Every stage learns with one recipe: Adam on a per-step warm-up + cosine schedule
 (:func:`warmup_cosine`), the loss of each step on a seeded sample of a quarter
 of the scan's points (:func:`point_sample`, ``point_fraction``; the range image
-still holds them all), and the head's rate scaled by ``head_lr_scale``.
+still holds them all), and the redundancy classifiers' rate scaled by ``rc_lr_scale``.
 
 Everything is seeded: the scan order, the augmentation, the point sample and the
 synthesis of epoch e draw from ``default_rng([seed, e])``, so a run resumed after epoch e
@@ -229,6 +229,16 @@ def _set_batchnorm_mode(stage: Stage, cfg: TrainConfig, model: RealNet) -> None:
         keep_batchnorm_statistics(model)
 
 
+def optimizer_groups(model: RealNet, params: list[torch.nn.Parameter], lr: float,
+                     rc_lr_scale: float) -> list[dict]:
+    """Adam's two parameter groups: everything at ``lr``, the redundancy classifiers g_re
+    (the promoted ones included) at ``lr * rc_lr_scale``."""
+    rc = model.head.redundant
+    rcs = set() if rc is None else {id(p) for p in rc.parameters()}
+    return [{"params": [p for p in params if id(p) not in rcs], "lr": lr},
+            {"params": [p for p in params if id(p) in rcs], "lr": lr * rc_lr_scale}]
+
+
 def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     """Run one stage; returns the path of the final checkpoint ``<out>/model.pt``."""
     out, stage = Path(cfg.out), stage_of(cfg)
@@ -258,11 +268,7 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
     if world_size > 1:  # DDP averages the gradients; every rank holds the same weights
         net = torch.nn.parallel.DistributedDataParallel(model)
     lr = cfg.lr if cfg.lr is not None else stage.lr
-    head = {id(p) for p in model.head.parameters()}
-    opt = torch.optim.Adam([
-        {"params": [p for p in params if id(p) not in head], "lr": lr},
-        {"params": [p for p in params if id(p) in head], "lr": lr * cfg.head_lr_scale},
-    ])
+    opt = torch.optim.Adam(optimizer_groups(model, params, lr, cfg.rc_lr_scale))
     steps_per_epoch = len(epoch_batches(np.arange(n_scans), cfg.batch_size, rank, world_size))
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, warmup_cosine(max(steps_per_epoch, 1) * cfg.epochs))
