@@ -274,9 +274,8 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
                save_png(pr_roc_curves(scores), figs / f"pr_roc_{world}.png")]
     sweep_keys = sorted({k.split("=")[0] for k in result["variants"] if "=" in k})
     if sweep_keys:
-        seeds = result.get("variant_seeds", {})  # results written before the spread: none
-        points = {p: [(float(k.split("=")[1]), [v, *seeds.get(k, {}).values()])
-                      for k, v in result["variants"].items() if k.startswith(p + "=")]
+        points = {p: [(float(k.split("=")[1]), seed_rows(result, k))
+                      for k in result["variants"] if k.startswith(p + "=")]
                   for p in sweep_keys}
         written.append(save_png(sweep_plot(points), figs / f"fig6_sweeps_{world}.png"))
     written.append(render_comparison(m_c, m_o, open_dataset(result["data"], "val"), test, split,
@@ -339,6 +338,12 @@ def _metric_cells(r: dict) -> str:
     return " | ".join("–" if c is None else f"{c:.1f}" for c in cells) + " |"
 
 
+def seed_rows(result: dict, variant: str) -> list[dict]:
+    """A variant's rows: the protocol's seed, then its further sweep seeds (none in results
+    written before ``Protocol.sweep_seeds``)."""
+    return [result["variants"][variant], *result.get("variant_seeds", {}).get(variant, {}).values()]
+
+
 def _spread(values: list[float]) -> str:
     return f"{np.mean(values):.1f} ({min(values):.1f}-{max(values):.1f})"
 
@@ -382,7 +387,7 @@ def oseg_markdown(result: dict) -> str:
                             key=lambda k: float(k.split("=")[1])):
                 cells = _metric_cells(variants[k])
                 if seeds:
-                    rows_k = [variants[k], *seeds.get(k, {}).values()]
+                    rows_k = seed_rows(result, k)
                     cells += "".join(f" {_spread([r[m] for r in rows_k])} |"
                                      for m in ("aupr", "auroc"))
                 lines.append(f"| {p} | {k.split('=')[1]} | {cells}")

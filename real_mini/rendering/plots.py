@@ -55,7 +55,7 @@ def score_histograms(
 
 def pr_roc_curves(scores: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure:
     """PR and ROC curves of each method (unknown = positive)."""
-    fig = _figure(9.0, 3.8)
+    fig = _figure(9.0, 4.0)
     ax_pr, ax_roc = fig.subplots(1, 2)
     for method, (is_unknown, s) in scores.items():
         tp, fp, _ = binary_curve(is_unknown, s)
@@ -68,13 +68,18 @@ def pr_roc_curves(scores: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure
     prevalence = float(np.mean(next(iter(scores.values()))[0]))
     ax_pr.axhline(prevalence, color="0.5", lw=0.8, ls="--",
                   label=f"random score ({100 * prevalence:.1f} % novel)")
-    ax_pr.set(xlabel="recall", ylabel="precision", title="precision-recall", xlim=(0, 1),
-              ylim=(0, 1.02))
+    # novel points are about 1 % of a scan, so every score but the upper bound's keeps its
+    # precision near the floor: a log axis keeps the methods apart
+    ax_pr.set_yscale("log")
+    ax_pr.set(xlabel="recall", ylabel="precision (log scale)", title="precision-recall",
+              xlim=(0, 1), ylim=(min(prevalence / 3, 0.1), 1.05))
     ax_roc.plot([0, 1], [0, 1], color="0.7", lw=0.8, ls="--")
     ax_roc.set(xlabel="false positive rate", ylabel="true positive rate", title="ROC",
                xlim=(0, 1), ylim=(0, 1.02))
-    ax_pr.legend(fontsize=8)
-    fig.tight_layout()
+    # one legend for both panels, below them: inside, it hid the top of the curves
+    fig.legend(*ax_pr.get_legend_handles_labels(), loc="lower center", ncol=6, fontsize=8,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     return fig
 
 
