@@ -170,6 +170,15 @@ def test_run_key_names_every_input_that_changed(tiny_world, tmp_path):
     # a config field, and a split it read
     assert runs.differences(saved, opened.updated(lambda_syn=2.0)) == [
         "lambda_syn: 1.0 -> 2.0"]
+    # a run saved when the RCs' rate was head_lr_scale (and g_nm's too): the same at x1
+    legacy = {**saved, "config": {k: v for k, v in saved["config"].items() if k != "rc_lr_scale"}}
+    assert runs.differences({**legacy, "config": {**legacy["config"], "head_lr_scale": 1.0}},
+                            opened) == []
+    assert runs.differences({**legacy, "config": {**legacy["config"], "head_lr_scale": 30.0}},
+                            opened) == ["rc_lr_scale: '30.0 for the whole head (head_lr_scale)' "
+                                        "-> 1.0"]
+    with pytest.raises(ConfigError, match="now 'rc_lr_scale'"):
+        TrainConfig.from_dict({"stage": "open", "data": "d", "out": "o", "head_lr_scale": 1.0})
     elsewhere = opened.updated(data=str(tmp_path / "gone"))
     assert f"the train split of {tmp_path / 'gone'} changed" in runs.differences(saved,
                                                                                 elsewhere)

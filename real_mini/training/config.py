@@ -188,6 +188,10 @@ class TrainConfig:
     def from_dict(cls, d: dict) -> TrainConfig:
         """A config from flat fields (CLI flags, a JSON ``--config``, ``train_config.json``)."""
         flags = cls.flags()
+        if "head_lr_scale" in d:
+            raise ConfigError("train config field 'head_lr_scale' is now 'rc_lr_scale', which "
+                              "raises the rate of the redundancy classifiers only (g_nm keeps "
+                              "lr); rename it in the config")
         unknown = sorted(set(d) - set(flags))
         if unknown:
             raise ConfigError(f"train config has unknown keys {unknown}; known: {sorted(flags)}")

@@ -85,13 +85,25 @@ def _data_now(cfg: TrainConfig, name: str) -> str | None:
         return None  # gone, or never there (the saved fingerprint is None then too)
 
 
+def _renamed_fields(old: dict) -> dict:
+    """A config saved before ``rc_lr_scale`` named it ``head_lr_scale`` and raised g_nm's rate
+    with the RCs'; at 1.0 (every run but the quick protocol's REAL IL steps) both train the
+    same, so such a run is still the same run. At another scale it is not, and says why."""
+    if "head_lr_scale" not in old or "rc_lr_scale" in old:
+        return old
+    old = dict(old)
+    scale = old.pop("head_lr_scale")
+    old["rc_lr_scale"] = 1.0 if scale == 1.0 else f"{scale} for the whole head (head_lr_scale)"
+    return old
+
+
 def differences(saved: dict | None, cfg: TrainConfig) -> list[str]:
     """Every input of a saved run (``saved``: its :func:`run_inputs`) that ``cfg`` changes,
     in words; empty when both have the same key."""
     if not saved:
         return ["it has no run key (written by an older real-mini)"]
     now = effective_config(cfg)
-    old = saved.get("config", {})
+    old = _renamed_fields(saved.get("config", {}))
     diff = [f"{k}: {old.get(k)!r} -> {now.get(k)!r}" for k in sorted(set(old) | set(now))
             if old.get(k) != now.get(k)]
     if saved.get("init") != file_digest(cfg.init):
