@@ -17,24 +17,21 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from real_mini.data.dataset import LidarDataset, model_labels, most_novel_scan, open_dataset
+from real_mini.data.dataset import open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.generate import generate_world
-from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split, get_split
+from real_mini.data.taxonomy import UNKNOWN, Split, get_split
 from real_mini.errors import ConfigError, ResumeMismatch
 from real_mini.evaluation.evaluate import (
     collect_methods,
     evaluate_methods,
-    pick_model_threshold,
-    predict_open,
-    predict_scan,
     table1_markdown,
 )
 from real_mini.evaluation.scores import SCORES, names_for
+from real_mini.experiments.comparison import render_comparison
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import pr_roc_curves, score_histograms, sweep_plot
-from real_mini.rendering.views import prediction_panels
 from real_mini.training import runs
 from real_mini.training.trainer import TrainConfig, train
 
@@ -281,49 +278,6 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
     written.append(render_comparison(m_c, m_o, open_dataset(result["data"], "val"), test, split,
                                      figs / f"fig5_open_vs_closed_{world}.png", device))
     return written
-
-
-#: Fig. 5 sets MSP and REAL to the same recall, each at the λ_th that flags this share of the
-#: val split's novel points: the panels then differ in what else a method flags. At each
-#: method's best-F1 λ_th (Tab. 1's mIoU columns) a near-chance score such as MSP's is best
-#: flagging nearly everything or nothing, and the figure compared two arbitrary recalls.
-FIG5_TPR = 0.5
-
-
-def render_comparison(m_c, m_o, val: LidarDataset, test: LidarDataset, split: Split, path: Path,
-                      device: str = "cpu") -> Path:
-    """GT | closed-set | MSP open-set | REAL open-set on the test scan with most novel points,
-    both open-set panels at the λ_th of :data:`FIG5_TPR` val recall."""
-    scan = test[most_novel_scan(test, split)]
-    thresholds = {m: pick_model_threshold(model, val, split, device, rule="tpr", method=m,
-                                          tpr=FIG5_TPR)
-                  for m, model in (("msp", m_c), ("real", m_o))}
-    return save_png(comparison_figure(m_c, m_o, scan, split, thresholds, device,
-                                      rule=f"{FIG5_TPR:.0%} val recall"), path)
-
-
-def comparison_figure(m_c, m_o, scan, split: Split, thresholds: dict[str, float],
-                      device: str = "cpu", rule: str = ""):
-    """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) of one scan, at the λ_th
-    ``thresholds["msp"]`` / ``thresholds["real"]``; ``rule`` says in the titles how they
-    were picked."""
-    gt = model_labels(scan, split, "eval")
-    msp = predict_scan(m_c, scan, "msp", split.num_old, device)
-    real = predict_scan(m_o, scan, "real", split.num_old, device)
-    th_msp, th_real = thresholds["msp"], thresholds["real"]
-    open_msp = predict_open(msp["pred"], msp["score"], th_msp)
-    open_real = predict_open(real["pred"], real["score"], th_real)
-    novel, old = gt == UNKNOWN, (gt != UNKNOWN) & (gt != IGNORE)
-
-    def flags(pred: np.ndarray) -> str:  # what the panel shows, in numbers
-        return (f"flags {np.mean(pred[novel] == UNKNOWN):.0%} of the novel points, "
-                f"{np.mean(pred[old] == UNKNOWN):.0%} of the others")
-
-    labels = [gt, msp["pred"], open_msp, open_real]
-    titles = ["ground truth (novel = unknown, pink)", "closed-set M_c",
-              f"MSP open-set (λ_th={th_msp:.2f}{rule and ', ' + rule})\n{flags(open_msp)}",
-              f"REAL open-set M_o (λ_th={th_real:.2f}{rule and ', ' + rule})\n{flags(open_real)}"]
-    return prediction_panels(scan.xyz, labels, titles, split)
 
 
 _METRIC_HEAD = "AUPR | AUROC | mIoU_old | val AUPR | val AUROC | val mIoU_old |"

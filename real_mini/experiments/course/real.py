@@ -61,7 +61,7 @@ def real_split_sizes() -> dict[str, int] | None:
 def open_vs_closed_figure(m_c: RealNet, m_o: RealNet, scan: Scan, thresholds: dict):
     """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) on one scan of the KITTI
     split, at the λ_th ``thresholds["msp"]`` / ``thresholds["real"]`` picked on val."""
-    from real_mini.experiments.oseg import comparison_figure  # heavy imports stay lazy
+    from real_mini.experiments.comparison import comparison_figure  # heavy imports stay lazy
 
     return comparison_figure(m_c, m_o, scan, get_split("kitti"), thresholds)
 

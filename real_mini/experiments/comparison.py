@@ -1,0 +1,57 @@
+"""The paper's Fig. 5 on our worlds: one test scan through the closed-set model M_c and the
+open-set model M_o, MSP's and REAL's open-set predictions (Eq. 10) side by side."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from real_mini.data.dataset import LidarDataset, model_labels, most_novel_scan
+from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
+from real_mini.evaluation.evaluate import pick_model_threshold, predict_open, predict_scan
+from real_mini.rendering.figures import save_png
+from real_mini.rendering.views import prediction_panels
+
+#: Fig. 5 sets MSP and REAL to the same recall, each at the λ_th that flags this share of the
+#: val split's novel points: the panels then differ in what else a method flags. At each
+#: method's best-F1 λ_th (Tab. 1's mIoU columns) a near-chance score such as MSP's is best
+#: flagging nearly everything or nothing, and the figure compared two arbitrary recalls.
+FIG5_TPR = 0.5
+
+
+def render_comparison(m_c, m_o, val: LidarDataset, test: LidarDataset, split: Split, path: Path,
+                      device: str = "cpu") -> Path:
+    """GT | closed-set | MSP open-set | REAL open-set on the test scan with most novel points,
+    both open-set panels at the λ_th of :data:`FIG5_TPR` val recall."""
+    scan = test[most_novel_scan(test, split)]
+    thresholds = {m: pick_model_threshold(model, val, split, device, rule="tpr", method=m,
+                                          tpr=FIG5_TPR)
+                  for m, model in (("msp", m_c), ("real", m_o))}
+    return save_png(comparison_figure(m_c, m_o, scan, split, thresholds, device,
+                                      rule=f"{FIG5_TPR:.0%} val recall"), path)
+
+
+def comparison_figure(m_c, m_o, scan, split: Split, thresholds: dict[str, float],
+                      device: str = "cpu", rule: str = ""):
+    """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) of one scan, at the λ_th
+    ``thresholds["msp"]`` / ``thresholds["real"]``; ``rule`` says in the titles how they
+    were picked."""
+    gt = model_labels(scan, split, "eval")
+    msp = predict_scan(m_c, scan, "msp", split.num_old, device)
+    real = predict_scan(m_o, scan, "real", split.num_old, device)
+    th_msp, th_real = thresholds["msp"], thresholds["real"]
+    open_msp = predict_open(msp["pred"], msp["score"], th_msp)
+    open_real = predict_open(real["pred"], real["score"], th_real)
+    novel, old = gt == UNKNOWN, (gt != UNKNOWN) & (gt != IGNORE)
+
+    def flags(pred: np.ndarray) -> str:  # what the panel shows, in numbers
+        return (f"flags {np.mean(pred[novel] == UNKNOWN):.0%} of the novel points, "
+                f"{np.mean(pred[old] == UNKNOWN):.0%} of the others")
+
+    how = f", {rule}" if rule else ""
+    labels = [gt, msp["pred"], open_msp, open_real]
+    titles = ["ground truth (novel = unknown, pink)", "closed-set M_c",
+              f"MSP open-set (λ_th={th_msp:.2f}{how})\n{flags(open_msp)}",
+              f"REAL open-set M_o (λ_th={th_real:.2f}{how})\n{flags(open_real)}"]
+    return prediction_panels(scan.xyz, labels, titles, split)
