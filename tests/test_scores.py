@@ -67,3 +67,17 @@ def test_scores_from_one_forward_pass_equal_one_method_at_a_time(tiny_world, tmp
         # json: a NaN metric (no novel point in a tiny split) equals itself
         assert json.dumps(together[method][0], sort_keys=True) == json.dumps(row, sort_keys=True)
         np.testing.assert_array_equal(together[method][1].score, c.score)
+
+    # every scored row also holds Fig. 5's λ_th (how the "tpr" rule picks it: test_metrics)
+    from real_mini.evaluation.evaluate import EQUAL_RECALL, collect_methods, threshold_of
+    from real_mini.experiments.comparison import figure_thresholds
+
+    cv = collect_methods(model, val, split, ["msp"], max_scans=2)["msp"]
+    th = together["msp"][0]["threshold_equal_recall"]
+    assert th == threshold_of(cv, "tpr", EQUAL_RECALL)
+    assert "threshold_equal_recall" not in together["closed"][0]  # no score, no λ_th
+    rows = {"msp": together["msp"][0], "real": {**together["msp"][0], "threshold": 0.25}}
+    assert figure_thresholds(rows) == ({"msp": th, "real": th}, "50% val recall")
+    del rows["real"]["threshold_equal_recall"]  # a row written before the equal-recall λ_th
+    assert figure_thresholds(rows) == (
+        {"msp": together["msp"][0]["threshold"], "real": 0.25}, "best val F1")

@@ -9,7 +9,12 @@ import numpy as np
 
 from real_mini.data.dataset import LidarDataset, model_labels, most_novel_scan
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
-from real_mini.evaluation.evaluate import pick_model_threshold, predict_open, predict_scan
+from real_mini.evaluation.evaluate import (
+    EQUAL_RECALL,
+    pick_model_threshold,
+    predict_open,
+    predict_scan,
+)
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.views import prediction_panels
 
@@ -17,19 +22,33 @@ from real_mini.rendering.views import prediction_panels
 #: val split's novel points: the panels then differ in what else a method flags. At each
 #: method's best-F1 λ_th (Tab. 1's mIoU columns) a near-chance score such as MSP's is best
 #: flagging nearly everything or nothing, and the figure compared two arbitrary recalls.
-FIG5_TPR = 0.5
+FIG5_TPR = EQUAL_RECALL
+_FIG5_RULE = f"{FIG5_TPR:.0%} val recall"
+
+
+def figure_thresholds(rows: dict[str, dict]) -> tuple[dict[str, float], str]:
+    """λ_th of MSP and REAL for a comparison figure from their Tab. 1 rows, and the rule that
+    picked them: :data:`FIG5_TPR` val recall, or best val F1 for rows written before they
+    held the equal-recall λ_th."""
+    if all("threshold_equal_recall" in rows[m] for m in ("msp", "real")):
+        return ({m: rows[m]["threshold_equal_recall"] for m in ("msp", "real")},
+                _FIG5_RULE)
+    return {m: rows[m]["threshold"] for m in ("msp", "real")}, "best val F1"
 
 
 def render_comparison(m_c, m_o, val: LidarDataset, test: LidarDataset, split: Split, path: Path,
-                      device: str = "cpu") -> Path:
+                      device: str = "cpu", rows: dict[str, dict] | None = None) -> Path:
     """GT | closed-set | MSP open-set | REAL open-set on the test scan with most novel points,
-    both open-set panels at the λ_th of :data:`FIG5_TPR` val recall."""
+    both open-set panels at the λ_th of :data:`FIG5_TPR` val recall: from the Tab. 1 ``rows``
+    where they hold it, else picked on ``val`` here."""
     scan = test[most_novel_scan(test, split)]
-    thresholds = {m: pick_model_threshold(model, val, split, device, rule="tpr", method=m,
-                                          tpr=FIG5_TPR)
-                  for m, model in (("msp", m_c), ("real", m_o))}
+    thresholds, rule = figure_thresholds(rows) if rows else ({}, "")
+    if rule != _FIG5_RULE:
+        thresholds = {m: pick_model_threshold(model, val, split, device, rule="tpr", method=m,
+                                              tpr=FIG5_TPR)
+                      for m, model in (("msp", m_c), ("real", m_o))}
     return save_png(comparison_figure(m_c, m_o, scan, split, thresholds, device,
-                                      rule=f"{FIG5_TPR:.0%} val recall"), path)
+                                      rule=_FIG5_RULE), path)
 
 
 def comparison_figure(m_c, m_o, scan, split: Split, thresholds: dict[str, float],

@@ -276,7 +276,8 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
                   for p in sweep_keys}
         written.append(save_png(sweep_plot(points), figs / f"fig6_sweeps_{world}.png"))
     written.append(render_comparison(m_c, m_o, open_dataset(result["data"], "val"), test, split,
-                                     figs / f"fig5_open_vs_closed_{world}.png", device))
+                                     figs / f"fig5_open_vs_closed_{world}.png", device,
+                                     result["table1"]))
     return written
 
 
