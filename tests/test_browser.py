@@ -11,7 +11,8 @@ keyboard and drags the distance slider with the mouse; in notebook 4 it moves th
 synthesis view's p_syn slider and clicks its resize toggle; in notebook 1 it picks another
 width in the range-image viewer's dropdown; in notebook 5 it moves the compare view's λ_th
 and novel-point sliders and picks another model in its "λ_th of" dropdown; in notebook 6
-it moves the discovery playground's eps slider. It checks that the kernel is alive with
+it moves the discovery playground's eps slider; notebooks 0, 2 and 7, which have no widget,
+are run top to bottom. It checks that the kernel is alive with
 the widget in its memory, that the image and the text beside it follow every move, and
 that no cell shows an error. Screenshots of a failing run are kept in
 ``test-artifacts/browser/`` (and of the explorer, the synthesis view and the compare view
@@ -44,6 +45,8 @@ SYNTHESIS_NOTEBOOK = "04_unknown_synthesis.ipynb"  # the synthesis view
 RANGE_NOTEBOOK = "01_lidar_scenes.ipynb"  # the range-image viewer
 LOOP_NOTEBOOK = "06_open_world_loop.ipynb"  # the discovery playground
 COMPARE_NOTEBOOK = "05_incremental_learning.ipynb"  # the M_c | M_o | M_i compare view
+# the notebooks without a widget: each is run top to bottom, as a student opens it
+PLAIN_NOTEBOOKS = ("00_start_here.ipynb", "02_closed_set_failure.ipynb", "07_real_lidar.ipynb")
 ARTIFACTS = REPO / "test-artifacts" / "browser"
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
@@ -75,7 +78,8 @@ def lab(tmp_path_factory):
     widgets (they find the repository's samples and checkpoints through the package)."""
     _need_browser()
     root = tmp_path_factory.mktemp("lab")
-    for name in (NOTEBOOK, SYNTHESIS_NOTEBOOK, RANGE_NOTEBOOK, LOOP_NOTEBOOK, COMPARE_NOTEBOOK):
+    for name in (NOTEBOOK, SYNTHESIS_NOTEBOOK, RANGE_NOTEBOOK, LOOP_NOTEBOOK, COMPARE_NOTEBOOK,
+                 *PLAIN_NOTEBOOKS):
         # copies: autosave stays out of the repo
         shutil.copy(REPO / "notebooks" / name, root / name)
     runtime, settings = root / ".runtime", root / ".settings"
@@ -269,15 +273,17 @@ def _run_all(d, lab, notebook: str) -> None:
 
     # ?reset: a fresh workspace, so the tabs of the previous tests' notebooks are not
     # restored beside this one (their prompts and kernels made Run All look started)
+    cells = json.loads((REPO / "notebooks" / notebook).read_text())["cells"]
+    code_cells = sum(c["cell_type"] == "code" for c in cells)
     d.get(f"{lab['base']}/lab/tree/{notebook}?reset&token={lab['token']}")
     _wait(lambda: _js(d, f"const p = {SHOWN}; return !!p && p.querySelectorAll('.jp-CodeCell')"
-                         f".length > 5 && p.textContent.includes('{int(notebook[:2])}. ')"),
+                         f".length >= {code_cells} && "
+                         f"p.textContent.includes('{int(notebook[:2])}. ')"),
           90, "the notebook to open")
     _wait(lambda: "Idle" in _js(d, "return document.body.textContent"), 120,
           "the kernel to start", d)
     # checked cells keep their stored prompt numbers: a run shows as '*' or as more numbered
     # prompts than the committed notebook holds (JupyterLab autosaves its copy)
-    cells = json.loads((REPO / "notebooks" / notebook).read_text())["cells"]
     stored = sum(c["cell_type"] == "code" and c.get("execution_count") is not None
                  for c in cells)
 
@@ -520,3 +526,11 @@ def test_compare_view_in_a_real_jupyterlab(lab, browser, request):
         assert _js(d, ERRORS) == []
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         d.save_screenshot(str(ARTIFACTS / "compare_after_moves.png"))
+
+
+@pytest.mark.parametrize("notebook", PLAIN_NOTEBOOKS)
+def test_notebook_without_widgets_runs_in_a_real_jupyterlab(lab, browser, request, notebook):
+    d = browser
+    with _kept_on_failure(d, lab, request):
+        _run_all(d, lab, notebook)
+        assert _js(d, ERRORS) == []

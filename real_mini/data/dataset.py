@@ -81,6 +81,18 @@ def most_novel_scan(data: LidarDataset, split: Split) -> int:
     return int(np.argmax(counts))
 
 
+def novel_objects(scan: Scan, split: Split) -> dict[str, list[np.ndarray]]:
+    """The point indices of each novel object of ``scan`` (one array per instance id), by
+    novel class name: what a figure's callouts box."""
+    gt = model_labels(scan, split, "eval", step=len(split.novel))
+    objects = {}
+    for k, name in enumerate(split.novel):
+        m = gt == 1 + split.num_old + k
+        objects[name] = [np.flatnonzero(m & (scan.instance == i))
+                         for i in np.unique(scan.instance[m]) if i > 0]
+    return objects
+
+
 @dataclass
 class LidarDataset:
     """The scans of one split of a data set root, read on demand (optionally cached)."""

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from real_mini.data.dataset import LidarDataset, model_labels, most_novel_scan
+from real_mini.data.dataset import LidarDataset, model_labels, most_novel_scan, novel_objects
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
 from real_mini.evaluation.evaluate import (
     EQUAL_RECALL,
@@ -16,7 +16,7 @@ from real_mini.evaluation.evaluate import (
     predict_scan,
 )
 from real_mini.rendering.figures import save_png
-from real_mini.rendering.views import prediction_panels
+from real_mini.rendering.views import focus_camera, object_callouts, prediction_panels
 
 #: Fig. 5 sets MSP and REAL to the same recall, each at the λ_th that flags this share of the
 #: val split's novel points: the panels then differ in what else a method flags. At each
@@ -73,4 +73,8 @@ def comparison_figure(m_c, m_o, scan, split: Split, thresholds: dict[str, float]
     titles = ["ground truth (novel = unknown, pink)", "closed-set M_c",
               f"MSP open-set (λ_th={th_msp:.2f}{how})\n{flags(open_msp)}",
               f"REAL open-set M_o (λ_th={th_real:.2f}{how})\n{flags(open_real)}"]
-    return prediction_panels(scan.xyz, labels, titles, split)
+    # the same box on every panel: where the novel object is, whatever each one colours it
+    cam = focus_camera(scan.xyz, novel)
+    callouts = object_callouts(scan.xyz, novel_objects(scan, split), cam, 960, 600)
+    return prediction_panels(scan.xyz, labels, titles, split, camera=cam, width=960,
+                             height=600, callouts=callouts)

@@ -19,11 +19,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from real_mini.data.dataset import model_labels, most_novel_scan, open_dataset
+from real_mini.data.dataset import model_labels, most_novel_scan, novel_objects, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import UNKNOWN, Split, get_split
 from real_mini.evaluation.evaluate import (
@@ -163,12 +162,7 @@ def render_strip(result: dict, oseg: dict, split: Split, test, path: Path,
         titles.append(title)
     cam = focus_camera(scan.xyz, model_labels(scan, split, "eval") == UNKNOWN, distance=30.0)
     # a box around every novel object in view: barriers and cones are a few dozen points
-    objects = {}
-    for k, name in enumerate(split.novel):
-        m = gt == 1 + split.num_old + k
-        objects[name] = [np.flatnonzero(m & (scan.instance == i))
-                         for i in np.unique(scan.instance[m]) if i > 0]
-    callouts = object_callouts(scan.xyz, objects, cam, 720, 480)
+    callouts = object_callouts(scan.xyz, novel_objects(scan, split), cam, 720, 480)
     fig = prediction_panels(scan.xyz, labels, titles, split, camera=cam, width=720,
                             height=480, callouts=callouts)
     return save_png(fig, path)

@@ -274,7 +274,10 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
         points = {p: [(float(k.split("=")[1]), seed_rows(result, k))
                       for k in result["variants"] if k.startswith(p + "=")]
                   for p in sweep_keys}
-        written.append(save_png(sweep_plot(points), figs / f"fig6_sweeps_{world}.png"))
+        # the recipe's value of each parameter: the sweep point that is the "real" run itself
+        recipe = {p: v for p, pts in points.items() for v, rows in pts
+                  if rows[0] == result["variants"]["real"]}
+        written.append(save_png(sweep_plot(points, recipe), figs / f"fig6_sweeps_{world}.png"))
     written.append(render_comparison(m_c, m_o, open_dataset(result["data"], "val"), test, split,
                                      figs / f"fig5_open_vs_closed_{world}.png", device,
                                      result["table1"]))

@@ -83,14 +83,17 @@ def pr_roc_curves(scores: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure
     return fig
 
 
-def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, Sequence[dict]]]]) -> Figure:
+def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, Sequence[dict]]]],
+               recipe: Mapping[str, float] | None = None) -> Figure:
     """The paper's Fig. 6: AUPR, AUROC and mIoU_old against each swept hyper-parameter.
 
     ``sweeps`` maps a parameter to its points, each (value, one result row per training
     seed). One row per metric with its own zoomed axis (the differences are a few points),
     test solid and val dashed (val is where a value would be chosen); with several seeds the
-    line is their mean and the bar their lowest to highest.
+    line is their mean and the bar their lowest to highest. ``recipe`` (parameter -> value)
+    marks the value every other sweep holds fixed.
     """
+    recipe = recipe or {}
     metrics = (("aupr", "AUPR"), ("auroc", "AUROC"), ("miou_old", "mIoU_old"))
     n_seeds = max(len(rows) for points in sweeps.values() for _, rows in points)
     fig = _figure(3.6 * len(sweeps), 6.4)
@@ -113,7 +116,11 @@ def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, Sequence[dict]]]]) -> 
                     high = np.array([max(v) for v in values]) - mean
                     ax.errorbar(x + shift, mean, yerr=[low, high], fmt="none", ecolor=colour,
                                 capsize=3, alpha=0.7)
-            ax.set_xticks(list(x), [f"{p[0]:g}" for p in points])
+            ax.set_xticks(list(x), [f"{p[0]:g}" + ("\n(recipe)" if p[0] == recipe.get(param)
+                                                  else "") for p in points])
+            if param in recipe and recipe[param] in [p[0] for p in points]:
+                ax.axvline([p[0] for p in points].index(recipe[param]), color="0.6", lw=1,
+                           ls=":", zorder=0)
             ax.margins(y=0.25)
             ax.grid(alpha=0.3)
             if col == 0:

@@ -149,3 +149,14 @@ def model_card(path: str | Path):
         f"with widths {list(model_cfg['widths'])}, {params}, {trained['epochs']} epochs on "
         f"{trained['train_scans'] or '?'} training scans of the {cfg['world']} world.")
 
+
+
+def check_lesson(claims: dict[str, bool]) -> None:
+    """Print each claim of a notebook's lesson with whether it holds on the data shown, then
+    fail if one does not. The notebooks mark these cells ``# NBVAL_CHECK_OUTPUT``: nbval
+    compares the printed lines, so a claim that stops holding, or is dropped, fails the test."""
+    for claim, holds in claims.items():
+        print(f"{'holds' if holds else 'FAILS'}: {claim}")
+    failed = [claim for claim, holds in claims.items() if not holds]
+    if failed:
+        raise AssertionError("the lesson does not hold on this data: " + "; ".join(failed))
