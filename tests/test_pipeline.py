@@ -320,6 +320,10 @@ def test_sweep_points_spread_over_seeds_in_the_table_and_figure():
     assert all(ax.containers for ax in fig.axes)  # a range bar per split and metric
     lines = fig.axes[0].get_lines()
     assert list(lines[0].get_ydata()) == [11.0, 32.0]  # the mean over seeds, test
+    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["0.1", "0.5"]
+    marked = sweep_plot(points, {"lambda_cal": 0.1})  # the recipe's value, marked
+    assert [t.get_text() for t in marked.axes[0].get_xticklabels()] == ["0.1\n(recipe)", "0.5"]
+    assert len(marked.axes[0].get_lines()) == len(lines) + 1  # and a line through it
     del result["variant_seeds"]  # results of one seed: no spread columns, one point each
     assert "seeds" not in oseg_markdown(result)
     one = sweep_plot({"lambda_cal": [(0.5, [row(30.0)])]})

@@ -81,3 +81,25 @@ def test_scores_from_one_forward_pass_equal_one_method_at_a_time(tiny_world, tmp
     del rows["real"]["threshold_equal_recall"]  # a row written before the equal-recall λ_th
     assert figure_thresholds(rows) == (
         {"msp": together["msp"][0]["threshold"], "real": 0.25}, "best val F1")
+
+
+def test_fig5_boxes_the_novel_objects_on_every_panel(tiny_world):
+    from matplotlib.patches import Rectangle
+
+    from real_mini.data.dataset import model_labels, most_novel_scan, novel_objects, open_dataset
+    from real_mini.data.taxonomy import UNKNOWN, get_split
+    from real_mini.experiments.comparison import comparison_figure
+    from real_mini.model.network import ModelConfig, RealNet
+
+    split = get_split("kitti")
+    test = open_dataset(tiny_world, "test")
+    scan = test[most_novel_scan(test, split)]
+    objects = novel_objects(scan, split)
+    novel = model_labels(scan, split, "eval") == UNKNOWN
+    # every novel point with an instance id is in exactly one object
+    found = np.concatenate(objects["other-vehicle"])
+    assert len(found) == len(set(found)) and novel[found].all() and len(found) > 0
+    model = RealNet(ModelConfig(num_classes=split.num_old, num_redundant=3, **SMALL)).eval()
+    fig = comparison_figure(model, model, scan, split, {"msp": 0.5, "real": 0.5})
+    boxes = [sum(isinstance(p, Rectangle) for p in ax.patches) for ax in fig.axes if ax.images]
+    assert len(boxes) == 4 and min(boxes) >= 1
