@@ -84,7 +84,7 @@ PROTOCOLS = {
     # the val / test counts, so the trained models do not either
     "full": Protocol({"train": 60, "val": 40, "test": 48}, 32, 4, 32, sweeps=SWEEPS,
                      sweep_seeds=(1, 2), il_epochs=16, lovasz=1.0,
-                     recipe={"kitti": {"lambda_syn": 3.0},
+                     recipe={"kitti": {"lambda_syn": 3.0, "synthesis": "ground"},
                              "nuscenes": {"synthesis": "ground", "p_syn": 0.8}}),
 }
 
