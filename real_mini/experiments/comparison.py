@@ -26,13 +26,21 @@ FIG5_TPR = EQUAL_RECALL
 _FIG5_RULE = f"{FIG5_TPR:.0%} val recall"
 
 
+def equal_recall_thresholds(rows: dict[str, dict] | None) -> dict[str, float] | None:
+    """λ_th of MSP and REAL at :data:`FIG5_TPR` val recall from their Tab. 1 rows; None for
+    rows written before they held it."""
+    if rows and all("threshold_equal_recall" in rows[m] for m in ("msp", "real")):
+        return {m: rows[m]["threshold_equal_recall"] for m in ("msp", "real")}
+    return None
+
+
 def figure_thresholds(rows: dict[str, dict]) -> tuple[dict[str, float], str]:
     """λ_th of MSP and REAL for a comparison figure from their Tab. 1 rows, and the rule that
     picked them: :data:`FIG5_TPR` val recall, or best val F1 for rows written before they
     held the equal-recall λ_th."""
-    if all("threshold_equal_recall" in rows[m] for m in ("msp", "real")):
-        return ({m: rows[m]["threshold_equal_recall"] for m in ("msp", "real")},
-                _FIG5_RULE)
+    thresholds = equal_recall_thresholds(rows)
+    if thresholds is not None:
+        return thresholds, _FIG5_RULE
     return {m: rows[m]["threshold"] for m in ("msp", "real")}, "best val F1"
 
 
@@ -42,11 +50,9 @@ def render_comparison(m_c, m_o, val: LidarDataset, test: LidarDataset, split: Sp
     both open-set panels at the λ_th of :data:`FIG5_TPR` val recall: from the Tab. 1 ``rows``
     where they hold it, else picked on ``val`` here."""
     scan = test[most_novel_scan(test, split)]
-    thresholds, rule = figure_thresholds(rows) if rows else ({}, "")
-    if rule != _FIG5_RULE:
-        thresholds = {m: pick_model_threshold(model, val, split, device, rule="tpr", method=m,
-                                              tpr=FIG5_TPR)
-                      for m, model in (("msp", m_c), ("real", m_o))}
+    thresholds = equal_recall_thresholds(rows) or {
+        m: pick_model_threshold(model, val, split, device, rule="tpr", method=m, tpr=FIG5_TPR)
+        for m, model in (("msp", m_c), ("real", m_o))}
     return save_png(comparison_figure(m_c, m_o, scan, split, thresholds, device,
                                       rule=_FIG5_RULE), path)
 

@@ -116,11 +116,11 @@ def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, Sequence[dict]]]],
                     high = np.array([max(v) for v in values]) - mean
                     ax.errorbar(x + shift, mean, yerr=[low, high], fmt="none", ecolor=colour,
                                 capsize=3, alpha=0.7)
-            ax.set_xticks(list(x), [f"{p[0]:g}" + ("\n(recipe)" if p[0] == recipe.get(param)
-                                                  else "") for p in points])
-            if param in recipe and recipe[param] in [p[0] for p in points]:
-                ax.axvline([p[0] for p in points].index(recipe[param]), color="0.6", lw=1,
-                           ls=":", zorder=0)
+            swept = [p[0] for p in points]
+            ax.set_xticks(list(x), [f"{v:g}" + ("\n(recipe)" if v == recipe.get(param) else "")
+                                    for v in swept])
+            if recipe.get(param) in swept:
+                ax.axvline(swept.index(recipe[param]), color="0.6", lw=1, ls=":", zorder=0)
             ax.margins(y=0.25)
             ax.grid(alpha=0.3)
             if col == 0:

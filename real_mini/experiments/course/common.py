@@ -150,7 +150,6 @@ def model_card(path: str | Path):
         f"{trained['train_scans'] or '?'} training scans of the {cfg['world']} world.")
 
 
-
 def check_lesson(claims: dict[str, bool]) -> None:
     """Print each claim of a notebook's lesson with whether it holds on the data shown, then
     fail if one does not. The notebooks mark these cells ``# NBVAL_CHECK_OUTPUT``: nbval
