@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import colorsys
 import os
 import signal
 import threading
@@ -343,6 +344,11 @@ def test_figure_palette_keeps_pink_for_unknown_and_every_class_apart(world):
     known = np.delete(pal, UNKNOWN, axis=0)
     # the limits of the docs (decisions.md, Figures), not the module's constants
     assert (np.linalg.norm(known - np.asarray(UNKNOWN_RGB), axis=1) >= 112).all()
+    pink_hue = colorsys.rgb_to_hls(*(np.asarray(UNKNOWN_RGB) / 255))[0] * 360
+    for rgb in known:  # nor of the pink's hue while saturated and bright
+        hue, light, sat = colorsys.rgb_to_hls(*(rgb / 255))
+        gap = abs((hue * 360 - pink_hue + 180) % 360 - 180)
+        assert gap >= 30 or sat < 0.5 or light < 0.4, tuple(rgb)
     gaps = np.linalg.norm(known[:, None] - known[None], axis=2)[np.triu_indices(len(known), 1)]
     assert gaps.min() >= 60
     # a class that is neither pinkish nor a twin keeps its data set's colour

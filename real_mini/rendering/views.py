@@ -3,6 +3,7 @@ unknown points in pink, known classes slightly dimmed so the pink stands out."""
 
 from __future__ import annotations
 
+import colorsys
 import math
 import warnings
 
@@ -21,6 +22,11 @@ LOOKALIKE_RGB = ((105, 105, 125), (150, 110, 70), (80, 130, 120), (150, 150, 90)
                  (120, 90, 150))
 #: RGB distance below which a class colour counts as a look-alike of the unknown pink.
 LOOKALIKE_DIST = 112.0
+#: a saturated, bright colour within this many degrees of hue of the unknown pink also
+#: counts as a look-alike, however far in RGB: the eye reads hue, and SemanticKITTI's light
+#: pink parking (255, 150, 255; 169 from the pink in RGB, 28 degrees of hue) read as
+#: "flagged unknown" next to it
+LOOKALIKE_HUE = 30.0
 #: colours for a class whose palette colour nearly repeats an earlier class's (the nuScenes
 #: devkit paints car, trailer, truck, bus and construction vehicle in five oranges)
 DISTINCT_RGB = ((0, 128, 128), (148, 0, 211), (255, 215, 0), (139, 69, 19), (128, 128, 0),
@@ -30,6 +36,22 @@ DISTINCT_RGB = ((0, 128, 128), (148, 0, 211), (255, 215, 0), (139, 69, 19), (128
 #: bicycle and a muted truck ended 22 apart, the same khaki to the eye; at 50 the KITTI
 #: traffic-sign took a violet next to truck's purple)
 TWIN_DIST = 60.0
+
+
+def pink_lookalike(rgb: np.ndarray) -> np.ndarray:
+    """Which (N, 3) colours a reader could take for the unknown pink: within
+    :data:`LOOKALIKE_DIST` of it in RGB, or of its hue (:data:`LOOKALIKE_HUE`), saturated
+    (HLS saturation >= 0.5) and not dark (lightness >= 0.4)."""
+    c = np.asarray(rgb, np.float64).reshape(-1, 3)
+    pink_hue = colorsys.rgb_to_hls(*(np.asarray(UNKNOWN_RGB) / 255))[0] * 360
+
+    def looks_pink(x: np.ndarray) -> bool:
+        hue, light, sat = colorsys.rgb_to_hls(*(x / 255))
+        gap = abs((hue * 360 - pink_hue + 180) % 360 - 180)
+        return gap < LOOKALIKE_HUE and sat >= 0.5 and light >= 0.4
+
+    near = np.linalg.norm(c - np.asarray(UNKNOWN_RGB), axis=1) < LOOKALIKE_DIST
+    return near | np.array([looks_pink(x) for x in c], dtype=bool)
 
 
 def figure_palette(split: Split) -> np.ndarray:
@@ -43,24 +65,28 @@ def figure_palette(split: Split) -> np.ndarray:
     (255, 158, 0) to the eye, so a trailer predicted as car looks like one
     predicted as trailer: a class whose colour lies within ``TWIN_DIST`` of a
     class placed before it takes the first free colour of ``DISTINCT_RGB``.
-    "Free" means at least ``TWIN_DIST`` from every colour placed and
-    ``LOOKALIKE_DIST`` from the pink. The classes that are not pink look-alikes
-    are placed first (in model-id order, old before novel), the look-alikes last.
+    "Free" means at least ``TWIN_DIST`` from every colour placed and no pink look-alike
+    (:func:`pink_lookalike`: near it in RGB, or of its hue and bright). The classes that
+    are not pink look-alikes are placed first (in model-id order, old before novel), the
+    look-alikes last.
     """
     own = split.model_palette()
     pal = own.copy()
-    pink = np.linalg.norm(own.astype(np.int64) - np.asarray(UNKNOWN_RGB), axis=1) < LOOKALIKE_DIST
+    pink = pink_lookalike(own)
     ids = [i for i in range(len(own)) if i != UNKNOWN]
-    # road (the largest class) is the first look-alike, so it keeps the slate grey
+    near = np.linalg.norm(own.astype(np.int64) - np.asarray(UNKNOWN_RGB), axis=1) < LOOKALIKE_DIST
+    # road (the largest class) is the first look-alike, so it keeps the slate grey; the
+    # look-alikes by hue alone come last, so the colours of the others stay as they were
     order = [i for i in ids if not pink[i]] + sorted(
-        (i for i in ids if pink[i]), key=lambda i: split.model_classes[i] != "road")
+        (i for i in ids if pink[i]),
+        key=lambda i: (split.model_classes[i] != "road", not near[i]))
     placed: list[np.ndarray] = []
     for i in order:
         wanted = [own[i]] if not pink[i] else list(LOOKALIKE_RGB)
         options = [np.asarray(c, np.int64) for c in (*wanted, *DISTINCT_RGB)]
         free = [c for c in options
                 if all(np.linalg.norm(c - q) >= TWIN_DIST for q in placed)
-                and np.linalg.norm(c - np.asarray(UNKNOWN_RGB)) >= LOOKALIKE_DIST]
+                and not pink_lookalike(c)[0]]
         if not free:  # a taxonomy with more classes than free colours: say so, go on
             warnings.warn(f"figure_palette: no free colour left for class "
                           f"{split.model_classes[i]!r}; it repeats a nearby one", stacklevel=2)

@@ -10,6 +10,7 @@ One module per notebook (``scenes``, ``closed``, ``redundancy`` with its 2-D toy
 """
 
 from real_mini.data.dataset import most_novel_scan
+from real_mini.experiments import paper
 from real_mini.experiments.course.closed import (
     confidence_gap,
     failure_figure,
@@ -35,7 +36,6 @@ from real_mini.experiments.course.common import (
     train_live,
 )
 from real_mini.experiments.course.incremental import (
-    PAPER_TAB3,
     closed_predictions_figure,
     il_table,
     pseudo_label_figure,
@@ -70,7 +70,6 @@ from real_mini.experiments.course.synthesis import (
 __all__ = [
     "CHECKPOINTS",
     "LIVE_RECIPES",
-    "PAPER_TAB3",
     "RENDER_SIZE",
     "REPO",
     "TINY_MODEL",
@@ -99,6 +98,7 @@ __all__ = [
     "object_report",
     "object_table",
     "open_vs_closed_figure",
+    "paper",
     "pseudo_label_figure",
     "pseudo_label_sweep",
     "real_model",

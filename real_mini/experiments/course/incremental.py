@@ -63,12 +63,6 @@ def pseudo_label_figure(teacher: RealNet, scan: Scan, split: Split, step: int = 
     return fig, shares
 
 
-#: the paper's Tab. 3 (SemanticKITTI 18 + 1, test set): mIoU, mIoU_novel, mIoU_old
-PAPER_TAB3 = {"Closed-set": (61.8, 0.0, 65.3), "Upper bound": (62.2, 40.1, 63.5),
-              "Finetune": (0.0, 0.0, 0.0), "Feature extraction": (6.9, 0.4, 7.3),
-              "LwF": (20.2, 0.9, 21.3), "REAL": (61.1, 25.3, 63.1)}
-
-
 def il_table(models: dict[str, RealNet], data: LidarDataset, split: Split, step: int
              ) -> dict[str, dict]:
     """mIoU / mIoU_novel / mIoU_old (Eq. 14, Tab. 3) of each model, rounded to 0.1."""
