@@ -41,7 +41,7 @@ from real_mini.training.config import Runtime, TrainConfig
 REAL_PROTOCOL = Protocol({}, closed_epochs=32, open_epochs=4, upper_epochs=32, lovasz=1.0,
                          upper=False)
 #: train-scan counts of the learning curve
-CURVE_SCANS = (5, 20, 40)
+CURVE_SCANS = (5, 10, 20, 40)
 WORLD = "kitti"  # a SemanticKITTI root takes the KITTI world's split (18 old + other-vehicle)
 
 
