@@ -295,6 +295,28 @@ def test_ablation_tables_show_val_next_to_test_and_mark_missing_val():
     assert "| lambda_cal | 0.5 | 30.0 | 30.0 | 30.0 | 31.0 | 32.0 | 33.0 |" in md
 
 
+def test_per_class_table_scores_each_old_class_and_names_the_ones_below_the_goal():
+    from real_mini.data.taxonomy import IGNORE, KITTI_SPLIT, UNKNOWN
+    from real_mini.evaluation.evaluate import Collected
+    from real_mini.experiments.oseg import oseg_markdown, per_class_report
+
+    car, road, truck = (KITTI_SPLIT.model_classes.index(c) for c in ("car", "road", "truck"))
+    target = np.array([car] * 4 + [road] * 995 + [truck] * 1 + [UNKNOWN] * 3 + [IGNORE] * 2)
+    pred = np.array([car, car, car, road] + [road] * 995 + [car] + [car] * 3 + [road] * 2)
+    c = Collected(target=target, pred=pred, score=np.zeros(len(target)))
+    per = per_class_report({"closed": c, "real": c}, KITTI_SPLIT)
+    assert set(per) == {"closed", "real"}  # no upper bound collected: no column for it
+    assert set(per["closed"]) == {"car", "road", "truck"}  # novel and void points left out
+    assert per["closed"]["car"]["iou"] == pytest.approx(100 * 3 / 5, abs=0.05)  # 3 / (4 + 1)
+    assert per["closed"]["truck"]["confused_with"] == [["car", 100.0]]
+    closed_row = {"aupr": 0.0, "aupr_ap": 0.0, "auroc": 0.0, "fpr95": 100.0, "miou_old": 1.0}
+    md = oseg_markdown({"world": "kitti", "variants": {}, "timings_s": {}, "per_class": per,
+                        "table1": {"closed": closed_row}})
+    assert "| car | 0.40 % | 60.0 | 60.0 | road 25 % |" in md
+    # truck holds 0.1 % of the points at IoU 0, car 0.4 % at 60: only truck misses the goal
+    assert "below IoU 40 for M_c: truck." in md
+
+
 def test_sweep_points_spread_over_seeds_in_the_table_and_figure():
     from real_mini.experiments.oseg import oseg_markdown
     from real_mini.rendering.plots import sweep_plot

@@ -10,6 +10,7 @@ import torch
 from real_mini.data.dataset import open_dataset
 from real_mini.data.taxonomy import KITTI_SPLIT
 from real_mini.errors import ConfigError
+from real_mini.evaluation.evaluate import class_report
 from real_mini.experiments import real
 from real_mini.model.network import load_checkpoint
 from real_mini.training import runs
@@ -68,7 +69,7 @@ def test_class_report_scores_present_classes_and_names_confusions():
     conf[car, car], conf[car, road] = 6, 4  # car: 60 % right, 40 % called road
     conf[road, road] = 10
     conf[side, side], conf[side, road], conf[side, car] = 5, 3, 2
-    r = real.class_report(conf, KITTI_SPLIT)
+    r = class_report(conf, KITTI_SPLIT)
     iou = {"car": 6 / (6 + 4 + 2), "road": 10 / (10 + 4 + 3), "sidewalk": 5 / 10}
     assert set(r["classes"]) == set(iou)  # classes without ground truth are not averaged
     assert r["classes"]["road"]["share"] == pytest.approx(100 * 10 / 30, abs=0.01)

@@ -138,16 +138,46 @@ def threshold_of(c: Collected, rule: str = "f1", tpr: float = TARGET_TPR) -> flo
     return pick_threshold(c.target == UNKNOWN, c.score, rule, tpr)
 
 
+def old_class_confusion(c: Collected, split: Split) -> np.ndarray:
+    """(1 + C, 1 + C) confusion of the closed-set prediction (Eq. 9) on the old-class points:
+    what mIoU_old is computed from. The upper bound also predicts the novel classes; on an
+    old-class point that is a miss (counted as 'unknown')."""
+    k = 1 + split.num_old
+    pred = np.where(c.pred >= k, UNKNOWN, c.pred)
+    return confusion_matrix(np.where(c.target == UNKNOWN, IGNORE, c.target), pred, k)
+
+
+def present_classes(conf: np.ndarray, split: Split) -> list[int]:
+    """Old-class model ids with ground-truth points in ``conf``."""
+    return [c for c in range(1, 1 + split.num_old) if conf[c].sum() > 0]
+
+
+def class_report(conf: np.ndarray, split: Split, top: int = 2) -> dict:
+    """mIoU_old over the present old classes, and per class its IoU, its share of the
+    points and the ``top`` classes its points are most often predicted as."""
+    iou = iou_per_class(conf)
+    present = present_classes(conf, split)
+    total = sum(conf[c].sum() for c in present)
+    names = split.model_classes
+    classes = {}
+    for c in present:
+        row = conf[c].astype(np.float64) / conf[c].sum()
+        others = [j for j in np.argsort(-row) if j != c and row[j] > 0][:top]
+        classes[names[c]] = {"iou": round(100 * float(iou[c]), 1),
+                             "share": round(100 * float(conf[c].sum()) / total, 2),
+                             "confused_with": [[names[j], round(100 * float(row[j]), 1)]
+                                               for j in others]}
+    return {"miou_old": round(100 * float(np.mean([iou[c] for c in present])), 1),
+            "classes": classes}
+
+
 def oseg_metrics(c: Collected, split: Split, method: str, threshold: float | None) -> dict:
     """Every number of a Tab. 1 row (in %, like the paper), plus the threshold used."""
     is_unknown = c.target == UNKNOWN
     k = 1 + split.num_old
     old_ids = list(range(1, k))
-    # closed-set mIoU_old on the old-class points (Eq. 9)
-    # the upper bound also predicts the novel classes: on old-class points that is a miss
     pred = np.where(c.pred >= k, UNKNOWN, c.pred)
-    conf_closed = confusion_matrix(np.where(is_unknown, IGNORE, c.target), pred, k)
-    row = {"miou_old": 100 * miou(conf_closed, old_ids)}
+    row = {"miou_old": 100 * miou(old_class_confusion(c, split), old_ids)}
     if not SCORES[method].has_score:
         row.update(aupr=0.0, aupr_ap=0.0, auroc=0.0, fpr95=100.0, miou_novel=0.0,
                    miou=100 * miou(confusion_matrix(c.target, pred, k), list(range(k))),

@@ -28,8 +28,7 @@ import numpy as np
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split, get_split
-from real_mini.evaluation.evaluate import closed_confusion
-from real_mini.evaluation.metrics import iou_per_class
+from real_mini.evaluation.evaluate import class_report, closed_confusion
 from real_mini.experiments.oseg import Protocol, oseg_markdown, run_oseg, train_or_reuse
 from real_mini.model.network import RealNet, load_checkpoint
 from real_mini.rendering.figures import save_png
@@ -43,30 +42,6 @@ REAL_PROTOCOL = Protocol({}, closed_epochs=32, open_epochs=4, upper_epochs=32, l
 #: train-scan counts of the learning curve
 CURVE_SCANS = (5, 10, 20, 40)
 WORLD = "kitti"  # a SemanticKITTI root takes the KITTI world's split (18 old + other-vehicle)
-
-
-def present_classes(conf: np.ndarray, split: Split) -> list[int]:
-    """Old-class model ids with ground-truth points in ``conf``."""
-    return [c for c in range(1, 1 + split.num_old) if conf[c].sum() > 0]
-
-
-def class_report(conf: np.ndarray, split: Split, top: int = 2) -> dict:
-    """mIoU_old over the present old classes, and per class its IoU, its share of the
-    points and the ``top`` classes its points are most often predicted as."""
-    iou = iou_per_class(conf)
-    present = present_classes(conf, split)
-    total = sum(conf[c].sum() for c in present)
-    names = split.model_classes
-    classes = {}
-    for c in present:
-        row = conf[c].astype(np.float64) / conf[c].sum()
-        others = [j for j in np.argsort(-row) if j != c and row[j] > 0][:top]
-        classes[names[c]] = {"iou": round(100 * float(iou[c]), 1),
-                             "share": round(100 * float(conf[c].sum()) / total, 2),
-                             "confused_with": [[names[j], round(100 * float(row[j]), 1)]
-                                               for j in others]}
-    return {"miou_old": round(100 * float(np.mean([iou[c] for c in present])), 1),
-            "classes": classes}
 
 
 def evaluate_closed(model: RealNet, root: str | Path, split: Split, device: str = "cpu") -> dict:
