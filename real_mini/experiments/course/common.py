@@ -36,10 +36,15 @@ TINY_MODEL = {"widths": [8, 16, 32], "feat_dim": 32}
 TINY_SIZES = {"train": 8, "val": 2, "test": 4}
 RENDER_SIZE = {"width": 960, "height": 600}
 #: what ``course_model(..., retrain=True)`` trains live: a tiny M_c, then M_o from it
-#: (r = the world's ``num_redundant_for``, so every novel class can be promoted in turn).
+#: (r = the world's ``num_redundant_for``, so every novel class can be promoted in turn),
+#: and the schedule of notebook 5's live IL runs.
 LIVE_RECIPES = {
     "closed": {"epochs": 8, "lr": 0.02, "batch_size": 2, "model": TINY_MODEL},
     "open": {"epochs": 4, "batch_size": 2},
+    # notebook 5's IL step from the shipped M_o, at the quick protocol's rates: 6 epochs of the
+    # 8 tiny train scans, twice the quick run's 3, where REAL's val mIoU trailed Feature
+    # extraction's on both seeds probed (docs/decisions.md, "IL schedule")
+    "incremental": {"epochs": 6, "batch_size": 1, "seed": 0},
 }
 STAGE_NAMES = {"closed": "M_c, the closed-set model (Eq. 1)",
                "open": "M_o, the open-set model (Eq. 8)",
