@@ -297,8 +297,8 @@ def test_ablation_tables_show_val_next_to_test_and_mark_missing_val():
 
 def test_per_class_table_scores_each_old_class_and_names_the_ones_below_the_goal():
     from real_mini.data.taxonomy import IGNORE, KITTI_SPLIT, UNKNOWN
-    from real_mini.evaluation.evaluate import Collected
-    from real_mini.experiments.oseg import oseg_markdown, per_class_report
+    from real_mini.evaluation.evaluate import Collected, per_class_report
+    from real_mini.experiments.oseg import oseg_markdown
 
     car, road, truck = (KITTI_SPLIT.model_classes.index(c) for c in ("car", "road", "truck"))
     target = np.array([car] * 4 + [road] * 995 + [truck] * 1 + [UNKNOWN] * 3 + [IGNORE] * 2)

@@ -23,10 +23,10 @@ from real_mini.data.generate import generate_world
 from real_mini.data.taxonomy import UNKNOWN, Split, get_split
 from real_mini.errors import ConfigError, ResumeMismatch
 from real_mini.evaluation.evaluate import (
-    class_report,
     collect_methods,
     evaluate_methods,
-    old_class_confusion,
+    per_class_markdown,
+    per_class_report,
     table1_markdown,
 )
 from real_mini.evaluation.scores import SCORES, names_for
@@ -243,42 +243,6 @@ def run_oseg(
     write_json_atomic(out / f"oseg_{world}.json", result)
     write_bytes_atomic(out / f"oseg_{world}.md", oseg_markdown(result).encode())
     return result
-
-
-#: the models whose old classes Tab. 1's per-class table shows, in its column order
-PER_CLASS_MODELS = {"closed": "M_c", "real": "REAL (M_o)", "upper": "Upper bound"}
-#: issue 17's goal for M_c: every old class holding at least this share (%) of the old-class
-#: test points at an IoU of at least PER_CLASS_GOAL_IOU
-PER_CLASS_GOAL_SHARE, PER_CLASS_GOAL_IOU = 0.1, 40.0
-
-
-def per_class_report(collected: dict, split: Split) -> dict[str, dict]:
-    """Test IoU, share and main confusions of each old class (:func:`class_report`) for
-    M_c, REAL's M_o and the upper bound, from the closed-set predictions Tab. 1 scored."""
-    return {m: class_report(old_class_confusion(collected[m], split), split)["classes"]
-            for m in PER_CLASS_MODELS if m in collected}
-
-
-def per_class_markdown(result: dict) -> list[str]:
-    """The per-class table of Tab. 1 and the old classes that miss the per-class goal."""
-    per = result["per_class"]
-    models = [m for m in PER_CLASS_MODELS if m in per]
-    ref = per["closed"]
-    lines = [f"### Tab. 1 per class: test IoU of the old classes, {result['world']} world", "",
-             "| class | share of old-class points | " + " | ".join(
-                 f"{PER_CLASS_MODELS[m]} IoU" for m in models) + " | M_c: predicted as |",
-             "|---|---|" + "---|" * len(models) + "---|"]
-    for name, c in ref.items():
-        conf = ", ".join(f"{n} {p:.0f} %" if p >= 0.5 else f"{n} <1 %"
-                         for n, p in c["confused_with"]) or "–"
-        lines.append(f"| {name} | {c['share']:.2f} % | " + " | ".join(
-            f"{per[m][name]['iou']:.1f}" if name in per[m] else "–" for m in models)
-            + f" | {conf} |")
-    short = [n for n, c in ref.items()
-             if c["share"] >= PER_CLASS_GOAL_SHARE and c["iou"] < PER_CLASS_GOAL_IOU]
-    lines += ["", f"Old classes with at least {PER_CLASS_GOAL_SHARE:g} % of the points below "
-              f"IoU {PER_CLASS_GOAL_IOU:g} for M_c: " + (", ".join(short) or "none") + ".", ""]
-    return lines
 
 
 def oseg_figures(result: dict, figs: Path, device: str = "cpu",

@@ -38,10 +38,16 @@ DISTINCT_RGB = ((0, 128, 128), (148, 0, 211), (255, 215, 0), (139, 69, 19), (128
 TWIN_DIST = 60.0
 
 
+def near_pink(rgb: np.ndarray) -> np.ndarray:
+    """Which (N, 3) colours lie within :data:`LOOKALIKE_DIST` of the unknown pink in RGB."""
+    c = np.asarray(rgb, np.float64).reshape(-1, 3)
+    return np.linalg.norm(c - np.asarray(UNKNOWN_RGB), axis=1) < LOOKALIKE_DIST
+
+
 def pink_lookalike(rgb: np.ndarray) -> np.ndarray:
-    """Which (N, 3) colours a reader could take for the unknown pink: within
-    :data:`LOOKALIKE_DIST` of it in RGB, or of its hue (:data:`LOOKALIKE_HUE`), saturated
-    (HLS saturation >= 0.5) and not dark (lightness >= 0.4)."""
+    """Which (N, 3) colours a reader could take for the unknown pink: :func:`near_pink`, or
+    of its hue (:data:`LOOKALIKE_HUE`), saturated (HLS saturation >= 0.5) and not dark
+    (lightness >= 0.4)."""
     c = np.asarray(rgb, np.float64).reshape(-1, 3)
     pink_hue = colorsys.rgb_to_hls(*(np.asarray(UNKNOWN_RGB) / 255))[0] * 360
 
@@ -50,8 +56,7 @@ def pink_lookalike(rgb: np.ndarray) -> np.ndarray:
         gap = abs((hue * 360 - pink_hue + 180) % 360 - 180)
         return gap < LOOKALIKE_HUE and sat >= 0.5 and light >= 0.4
 
-    near = np.linalg.norm(c - np.asarray(UNKNOWN_RGB), axis=1) < LOOKALIKE_DIST
-    return near | np.array([looks_pink(x) for x in c], dtype=bool)
+    return near_pink(c) | np.array([looks_pink(x) for x in c], dtype=bool)
 
 
 def figure_palette(split: Split) -> np.ndarray:
@@ -74,7 +79,7 @@ def figure_palette(split: Split) -> np.ndarray:
     pal = own.copy()
     pink = pink_lookalike(own)
     ids = [i for i in range(len(own)) if i != UNKNOWN]
-    near = np.linalg.norm(own.astype(np.int64) - np.asarray(UNKNOWN_RGB), axis=1) < LOOKALIKE_DIST
+    near = near_pink(own)
     # road (the largest class) is the first look-alike, so it keeps the slate grey; the
     # look-alikes by hue alone come last, so the colours of the others stay as they were
     order = [i for i in ids if not pink[i]] + sorted(
