@@ -43,7 +43,7 @@ def test_ship_halves_the_weights_records_training_and_never_silently_replaces(
     model, _ = load_checkpoint(dest / "kitti_closed.pt")  # loads into the float32 model
     assert next(model.parameters()).dtype == torch.float32
     rec = json.loads((dest / "kitti_metrics.json").read_text())["models"]["kitti_closed.pt"]
-    assert rec["trained"]["epochs"] == 1 and rec["trained"]["train_scans"] == 3
+    assert rec["trained"]["epochs"] == 1 and rec["trained"]["train_scans"] == 1  # max_scans
     with pytest.raises(ConfigError, match="--force"):
         ship({"closed": str(closed)}, "kitti", dest)
     ship({"closed": str(closed)}, "kitti", dest, force=True)
@@ -63,7 +63,7 @@ def test_course_loads_exactly_what_it_says(tiny_world, tmp_path, monkeypatch):
                              max_scans=1, model=small)
     assert read_epochs(a) == 1 and read_epochs(b) == 2
     card = common.model_card(b).data
-    assert "Trained live" in card and "2 epochs on 3 training scans" in card
+    assert "Trained live" in card and "2 epochs on 1 training scan of" in card  # max_scans
 
 
 def read_epochs(path) -> int:

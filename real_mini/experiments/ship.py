@@ -66,13 +66,17 @@ def save_half(payload: dict, target: str | Path) -> None:
 
 def training_record(checkpoint: str | Path | dict) -> dict:
     """How a checkpoint (a path, or its payload) was trained, for the course's model cards:
-    its stage's epochs and the number of training scans (counted while its data set is still
-    there)."""
+    its stage's epochs and the number of scans it trained on (counted while its data set is
+    still there; ``scans`` and ``max_scans`` narrow the train split as in the trainer)."""
     payload = checkpoint if isinstance(checkpoint, dict) else read_checkpoint(checkpoint)
     cfg = payload["train_config"]
     data = Path(cfg["data"])
+    n = None
+    if data.is_dir():
+        n = len(cfg["scans"]) if cfg.get("scans") else len(open_dataset(data, "train"))
+        n = n if cfg.get("max_scans") is None else min(n, cfg["max_scans"])
     return {"epochs": cfg["epochs"], "method": cfg["method"], "step": cfg["step"],
-            "train_scans": len(open_dataset(data, "train")) if data.is_dir() else None,
+            "train_scans": n,
             "backbone": payload["model_config"]["backbone"],
             "num_parameters": payload["num_parameters"]}
 

@@ -145,14 +145,18 @@ def model_card(path: str | Path):
         return Markdown(
             f"**`{path.name}`**: {what}. Shipped with the repository: a "
             f"`{trained['backbone']}` backbone, {params}, trained by `real-mini reproduce` "
-            f"for {trained['epochs']} epochs on {trained['train_scans']} training scans of the "
+            f"for {trained['epochs']} epochs on {_scans(trained['train_scans'])} of the "
             f"{cfg['world']} world. On the first {ship_record['test_scans']} test scans it scores "
             f"mIoU_old {record['miou_old']:.1f}{novel}.")
     trained = training_record(path)
     return Markdown(
         f"**Trained live** in `{path.parent}`: {what}. A `{trained['backbone']}` backbone "
         f"with widths {list(model_cfg['widths'])}, {params}, {trained['epochs']} epochs on "
-        f"{trained['train_scans'] or '?'} training scans of the {cfg['world']} world.")
+        f"{_scans(trained['train_scans'])} of the {cfg['world']} world.")
+
+
+def _scans(n: int | None) -> str:
+    return "? training scans" if n is None else f"{n} training scan{'' if n == 1 else 's'}"
 
 
 def check_lesson(claims: dict[str, bool]) -> None:
