@@ -81,12 +81,13 @@ PROTOCOLS = {
                       il_epochs=3, il_rc_lr_scale=30.0,
                       recipe={"kitti": {"lambda_syn": 0.5}, "nuscenes": {"synthesis": "ground"}},
                       discovery_tpr=0.7, discovery_min_points=5),
-    # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("M_c loss",
-    # "IL schedule", "Lovász in the fine-tuning stages"); the train scans do not depend on
-    # the val / test counts, so the trained models do not either
-    "full": Protocol({"train": 60, "val": 40, "test": 48}, 32, 4, 32, sweeps=SWEEPS,
-                     sweep_seeds=(1, 2), il_epochs=16, lovasz=1.0,
-                     recipe={"kitti": {"lambda_syn": 3.0, "synthesis": "ground"},
+    # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("more train
+    # scans and steps for M_c", "IL schedule", "Lovász in the fine-tuning stages"); the
+    # train scans do not depend on the val / test counts, so the trained models do not either
+    "full": Protocol({"train": 480, "val": 40, "test": 48}, 16, 4, 16, sweeps=SWEEPS,
+                     sweep_seeds=(1, 2), il_epochs=2, lovasz=1.0,
+                     recipe={"kitti": {"lambda_syn": 3.0, "lambda_cal": 0.01,
+                                       "synthesis": "ground"},
                              "nuscenes": {"synthesis": "ground", "p_syn": 0.8}}),
 }
 

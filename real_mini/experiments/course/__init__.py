@@ -32,6 +32,7 @@ from real_mini.experiments.course.common import (
     course_model,
     model_card,
     shipped,
+    shipped_training,
     tiny_world,
     train_live,
 )
@@ -108,6 +109,7 @@ __all__ = [
     "scan_summary",
     "score_table",
     "shipped",
+    "shipped_training",
     "side_by_side",
     "synthesis_figure",
     "synthesize",

@@ -77,6 +77,13 @@ def shipped(world: str, name: str) -> tuple[RealNet, Path]:
     return load_checkpoint(path, split=get_split(world))[0], path
 
 
+def shipped_training(world: str, name: str) -> dict:
+    """How ``real-mini reproduce`` trained the shipped ``<world>_<name>.pt`` (its ship
+    record's epochs, training scans, backbone), for prose that quotes the run behind a model."""
+    record = json.loads((CHECKPOINTS / f"{world}_metrics.json").read_text())
+    return record["models"][f"{world}_{name}.pt"]["trained"]
+
+
 def committed_results(kind: str, world: str, mode: str = "full") -> dict:
     """A committed ``reproduce`` result (``docs/results/<mode>/<kind>_<world>.json``), so the
     notebooks quote the same numbers as the README; ``kind``: oseg, il or open_world."""
