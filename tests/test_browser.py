@@ -293,6 +293,7 @@ def _run_all(d, lab, notebook: str) -> None:
 
     # a Run All chosen while the kernel is still connecting does nothing: choose it again
     for attempt in range(3):
+        _accept_kernel_choice(d)
         run_menu = [e for e in d.find_elements(By.CSS_SELECTOR, ".lm-MenuBar-item")
                     if e.text.strip() == "Run"][0]
         run_menu.click()
@@ -317,6 +318,19 @@ def _run_all(d, lab, notebook: str) -> None:
         return p if p and all(re.search(r"\d", x) and "*" not in x for x in p) else None
 
     _wait(finished, 900, f"every cell of {notebook} to run", d)
+
+
+def _accept_kernel_choice(d) -> None:
+    """On a loaded machine JupyterLab may open its "Select Kernel" dialog over a notebook
+    whose kernel is still starting, and the menus stay blocked behind it: click its
+    preselected choice (the notebook's own kernel), as a student would."""
+    from selenium.webdriver.common.by import By
+
+    for dialog in d.find_elements(By.CSS_SELECTOR, ".jp-Dialog"):
+        if "Select Kernel" in dialog.text:
+            dialog.find_element(By.CSS_SELECTOR, ".jp-mod-accept").click()
+            _wait(lambda: "Select Kernel" not in _js(d, "return document.body.textContent"),
+                  30, "the kernel dialog to close")
 
 
 @contextlib.contextmanager
