@@ -77,11 +77,17 @@ def shipped(world: str, name: str) -> tuple[RealNet, Path]:
     return load_checkpoint(path, split=get_split(world))[0], path
 
 
+def ship_record(folder: Path, world: str) -> dict:
+    """The ``<world>_metrics.json`` that ``real-mini ship`` wrote into ``folder`` (no models
+    when there is none)."""
+    path = folder / f"{world}_metrics.json"
+    return json.loads(path.read_text()) if path.is_file() else {"models": {}}
+
+
 def shipped_training(world: str, name: str) -> dict:
     """How ``real-mini reproduce`` trained the shipped ``<world>_<name>.pt`` (its ship
     record's epochs, training scans, backbone), for prose that quotes the run behind a model."""
-    record = json.loads((CHECKPOINTS / f"{world}_metrics.json").read_text())
-    return record["models"][f"{world}_{name}.pt"]["trained"]
+    return ship_record(CHECKPOINTS, world)["models"][f"{world}_{name}.pt"]["trained"]
 
 
 def committed_results(kind: str, world: str, mode: str = "full") -> dict:
@@ -141,10 +147,8 @@ def model_card(path: str | Path):
     what = STAGE_NAMES[payload["stage"]]
     if cfg["stage"] == "incremental":
         what += f", method `{cfg['method']}`, {cfg['step']} novel class(es) known"
-    record_file = path.parent / f"{cfg['world']}_metrics.json"
-    ship_record = (json.loads(record_file.read_text()) if record_file.is_file()
-                   else {"models": {}})
-    record = ship_record["models"].get(path.name)
+    shipped_as = ship_record(path.parent, cfg["world"])
+    record = shipped_as["models"].get(path.name)
     params = f"{payload['num_parameters']:,} parameters"
     if record is not None:
         trained = record["trained"]
@@ -153,7 +157,7 @@ def model_card(path: str | Path):
             f"**`{path.name}`**: {what}. Shipped with the repository: a "
             f"`{trained['backbone']}` backbone, {params}, trained by `real-mini reproduce` "
             f"for {trained['epochs']} epochs on {_scans(trained['train_scans'])} of the "
-            f"{cfg['world']} world. On the first {ship_record['test_scans']} test scans it scores "
+            f"{cfg['world']} world. On the first {shipped_as['test_scans']} test scans it scores "
             f"mIoU_old {record['miou_old']:.1f}{novel}.")
     trained = training_record(path)
     return Markdown(
