@@ -22,6 +22,7 @@ from real_mini.experiments.course.closed import (
 from real_mini.experiments.course.common import (
     CHECKPOINTS,
     LIVE_RECIPES,
+    RANKING_SIZES,
     RENDER_SIZE,
     REPO,
     TINY_MODEL,
@@ -31,6 +32,7 @@ from real_mini.experiments.course.common import (
     committed_results,
     course_model,
     model_card,
+    ranking_world,
     shipped,
     shipped_training,
     tiny_world,
@@ -71,6 +73,7 @@ from real_mini.experiments.course.synthesis import (
 __all__ = [
     "CHECKPOINTS",
     "LIVE_RECIPES",
+    "RANKING_SIZES",
     "RENDER_SIZE",
     "REPO",
     "TINY_MODEL",
@@ -102,6 +105,7 @@ __all__ = [
     "paper",
     "pseudo_label_figure",
     "pseudo_label_sweep",
+    "ranking_world",
     "real_model",
     "real_results",
     "real_root",

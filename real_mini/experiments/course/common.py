@@ -34,6 +34,9 @@ WORK = Path(os.environ.get("REAL_MINI_WORK") or Path.cwd() / "_work").resolve()
 #: a backbone small enough to train in about a minute on 2 cores.
 TINY_MODEL = {"widths": [8, 16, 32], "feat_dim": 32}
 TINY_SIZES = {"train": 8, "val": 2, "test": 4}
+#: the tiny world where notebooks 3 and 5 rank methods: on 4 test scans one object decides
+#: AUPR and the IL ranking, 12 hold enough novel objects for the ranking to be the method's
+RANKING_SIZES = {**TINY_SIZES, "test": 12}
 RENDER_SIZE = {"width": 960, "height": 600}
 #: what ``course_model(..., retrain=True)`` trains live: a tiny M_c, then M_o from it
 #: (r = the world's ``num_redundant_for``, so every novel class can be promoted in turn),
@@ -62,6 +65,12 @@ def tiny_world(out: str | Path | None = None, sizes: dict[str, int] | None = Non
     default = WORK / ("world" if world == "kitti" else f"world_{world}")
     out = Path(out) if out is not None else default
     return generate_world(world, out, sizes or TINY_SIZES, seed=seed, progress=False)
+
+
+def ranking_world(world: str = "kitti") -> Path:
+    """The tiny world with :data:`RANKING_SIZES` (same train and val scans as :func:`tiny_world`,
+    more test scans), shared by notebooks 3 and 5."""
+    return tiny_world(WORK / f"world_{world}_ranking", RANKING_SIZES, world=world)
 
 
 def shipped(world: str, name: str) -> tuple[RealNet, Path]:
