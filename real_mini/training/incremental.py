@@ -10,8 +10,8 @@ L_syn), so M_i stays open-set.
 
 Decisions (docs/decisions.md, "Training"):
 
-* pseudo labels are the previous model's closed-set prediction (Eq. 13 with
-  Eq. 14) on every point. Two filters are options, both measured and off by
+* pseudo labels are the previous model's closed-set prediction (Eq. 13: Eq. 9
+  for M_o, Eq. 14 for an earlier M_i) on every point. Two filters are options, both measured and off by
   default: the **unknown filter** (no label where the teacher's unknown score
   reaches its own λ_th, Eq. 10: the point may belong to a later novel class)
   and a **confidence threshold** (max closed-set softmax). On the nuScenes
