@@ -103,3 +103,29 @@ def test_fig5_boxes_the_novel_objects_on_every_panel(tiny_world):
     fig = comparison_figure(model, model, scan, split, {"msp": 0.5, "real": 0.5})
     boxes = [sum(isinstance(p, Rectangle) for p in ax.patches) for ax in fig.axes if ax.images]
     assert len(boxes) == 4 and min(boxes) >= 1
+
+
+def test_top_ranked_takes_the_k_highest_scored_points_only():
+    from real_mini.experiments.comparison import top_ranked
+
+    score = np.array([0.9, 0.1, 0.8, 0.95, 0.3])
+    scored = np.array([True, True, True, False, True])  # the 0.95 point has no label
+    assert top_ranked(score, scored, 2).tolist() == [True, False, True, False, False]
+    assert top_ranked(score, scored, 0).sum() == 0
+
+
+def test_score_rank_figure_gives_each_score_the_novel_points_budget(tiny_world):
+    from real_mini.data.dataset import most_novel_scan, open_dataset
+    from real_mini.data.taxonomy import get_split
+    from real_mini.experiments.comparison import score_rank_figure
+    from real_mini.model.network import ModelConfig, RealNet
+
+    split = get_split("kitti")
+    test = open_dataset(tiny_world, "test")
+    scan = test[most_novel_scan(test, split)]
+    model = RealNet(ModelConfig(num_classes=split.num_old, num_redundant=3, **SMALL)).eval()
+    fig = score_rank_figure(model, model, scan, split)
+    titles = [ax.get_title() for ax in fig.axes if ax.images]
+    assert len(titles) == 3 and "novel points" in titles[0]
+    k = titles[0].split(": ")[1].split(" ")[0]
+    assert all(f"its {k} most unknown points" in t for t in titles[1:])

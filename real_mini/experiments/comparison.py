@@ -1,5 +1,6 @@
 """The paper's Fig. 5 on our worlds: one test scan through the closed-set model M_c and the
-open-set model M_o, MSP's and REAL's open-set predictions (Eq. 10) side by side."""
+open-set model M_o, MSP's and REAL's open-set predictions (Eq. 10) side by side, and the
+same scan with each score's top-ranked points (no λ_th at all)."""
 
 from __future__ import annotations
 
@@ -15,8 +16,15 @@ from real_mini.evaluation.evaluate import (
     predict_open,
     predict_scan,
 )
-from real_mini.rendering.figures import save_png
-from real_mini.rendering.views import focus_camera, object_callouts, prediction_panels
+from real_mini.evaluation.metrics import open_set_metrics
+from real_mini.rendering.figures import panels, save_png
+from real_mini.rendering.renderer import render_points
+from real_mini.rendering.views import (
+    focus_camera,
+    object_callouts,
+    prediction_colors,
+    prediction_panels,
+)
 
 #: Fig. 5 sets MSP and REAL to the same recall, each at the λ_th that flags this share of the
 #: val split's novel points: the panels then differ in what else a method flags. At each
@@ -55,6 +63,50 @@ def render_comparison(m_c, m_o, val: LidarDataset, test: LidarDataset, split: Sp
         for m, model in (("msp", m_c), ("real", m_o))}
     return save_png(comparison_figure(m_c, m_o, scan, split, thresholds, device,
                                       rule=_FIG5_RULE), path)
+
+
+def render_score_ranks(m_c, m_o, test: LidarDataset, split: Split, path: Path,
+                       device: str = "cpu") -> Path:
+    """:func:`score_rank_figure` of the scan :func:`render_comparison` shows."""
+    scan = test[most_novel_scan(test, split)]
+    return save_png(score_rank_figure(m_c, m_o, scan, split, device), path)
+
+
+def top_ranked(score: np.ndarray, scored: np.ndarray, k: int) -> np.ndarray:
+    """Mask of the ``k`` scored points with the highest unknown score (ties by index)."""
+    idx = np.flatnonzero(scored)
+    top = idx[np.argsort(-score[idx], kind="stable")[:k]]
+    mask = np.zeros(len(score), dtype=bool)
+    mask[top] = True
+    return mask
+
+
+#: the colours of :func:`score_rank_figure`: a method's top-ranked points, the others
+TOP_RGB, REST_RGB = (20, 20, 20), (205, 205, 205)
+
+
+def score_rank_figure(m_c, m_o, scan, split: Split, device: str = "cpu"):
+    """Ground truth | MSP of M_c | REAL of M_o, each score given the same budget: its k
+    highest-scored points, k = the scan's number of novel points (a perfect score puts
+    exactly the novel object there). No λ_th is involved, so the panels show how well each
+    score *orders* the points, what AUROC and AUPR measure."""
+    gt = model_labels(scan, split, "eval")
+    scored, novel = gt != IGNORE, gt == UNKNOWN
+    k = int(novel.sum())
+    cam = focus_camera(scan.xyz, novel)
+    images = [render_points(scan.xyz, prediction_colors(gt, split), cam, 960, 600, 3.0)]
+    titles = [f"ground truth: {k:,} novel points (pink)"]
+    for model, method, name in ((m_c, "msp", "MSP of M_c"), (m_o, "real", "REAL of M_o")):
+        score = predict_scan(model, scan, method, split.num_old, device)["score"]
+        top = top_ranked(score, scored, k)
+        rgb = np.where(top[:, None], np.uint8(TOP_RGB), np.uint8(REST_RGB)).astype(np.uint8)
+        images.append(render_points(scan.xyz, rgb, cam, 960, 600, 3.0))
+        auroc = 100 * open_set_metrics(novel[scored], score[scored])["auroc"]
+        titles.append(f"{name}: its {k:,} most unknown points\n"
+                      f"{novel[top].mean():.0%} of them novel (AUROC on this scan {auroc:.1f})")
+    callouts = object_callouts(scan.xyz, novel_objects(scan, split), cam, 960, 600)
+    legend = [("a score's top-ranked points", TOP_RGB), ("the other points", REST_RGB)]
+    return panels(images, titles, callouts=callouts, legend=legend)
 
 
 def comparison_figure(m_c, m_o, scan, split: Split, thresholds: dict[str, float],

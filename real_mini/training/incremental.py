@@ -11,10 +11,10 @@ L_syn), so M_i stays open-set.
 Decisions (docs/decisions.md, "Training"):
 
 * pseudo labels are the previous model's closed-set prediction (Eq. 13: Eq. 9
-  for M_o, Eq. 14 for an earlier M_i) on every point. Two filters are options, both measured and off by
-  default: the **unknown filter** (no label where the teacher's unknown score
-  reaches its own λ_th, Eq. 10: the point may belong to a later novel class)
-  and a **confidence threshold** (max closed-set softmax). On the nuScenes
+  for M_o, Eq. 14 for an earlier M_i) on every point. Two filters are options,
+  both measured and off by default: the **unknown filter** (no label where the
+  teacher's unknown score reaches its own λ_th, Eq. 10: the point may belong to
+  a later novel class) and a **confidence threshold** (max closed-set softmax). On the nuScenes
   world the unknown filter dropped 48 % of the car, bus and truck labels at a
   precision of 10 % (the RCs, trained on rescaled cars, fire on real ones too):
   IL step 1 reached mIoU_old 43.6 / barrier 20 with it, 45.2 / 37 without
