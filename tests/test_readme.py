@@ -78,3 +78,21 @@ def test_a_failed_active_policy_measurement_is_a_row_that_says_so():
     run["inference_active_ms"] = {"error": "inference ... failed (exit 1): boom"}
     row = next(line for line in markdown(r).splitlines() if "OMP_WAIT_POLICY=ACTIVE" in line)
     assert "not measured" in row and "boom" in row
+
+
+def test_publish_results_replaces_one_world_s_sections_only():
+    """scripts/publish_results.py re-renders the contiguous ``### ... <world> world`` block of
+    a results file; the other world's sections and the time table stay as they are."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "publish_results", REPO / "scripts" / "publish_results.py")
+    publish = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(publish)
+    for mode in ("quick", "full"):
+        lines = (REPO / "docs" / f"results_{mode}.md").read_text().splitlines()
+        k0, k1 = publish.world_sections("\n".join(lines), "kitti")
+        n0, n1 = publish.world_sections("\n".join(lines), "nuscenes")
+        assert k0 < k1 == n0 < n1  # the nuScenes block starts where the KITTI one ends
+        assert all("nuscenes world" not in line for line in lines[k0:k1] if line[:4] == "### ")
+        assert lines[n1].startswith("### Time per stage")
