@@ -5,9 +5,10 @@
 copies ``oseg_<world>.json``, ``il_<world>.json`` and ``open_world_<world>.json`` into
 ``docs/results/<protocol>/`` (run paths rewritten to ``runs/<protocol>/``, as the command line
 in the results file's title has them), re-renders that world's sections of
-``docs/results_<protocol>.md`` from those files, and copies the world's figures into
-``renders/``. The header paragraph, the time table and the README rows stay hand-edited:
-they say which run each row comes from. Models are shipped by ``real-mini ship``.
+``docs/results_<protocol>.md`` from those files, and (full protocol only) copies the
+world's figures into ``renders/``. The header paragraph, the time table and the README
+rows stay hand-edited: they say which run each row comes from. Models are shipped by
+``real-mini ship``.
 """
 
 from __future__ import annotations
@@ -55,32 +56,36 @@ def world_sections(text: str, world: str) -> tuple[int, int]:
 def publish(run: Path, protocol: str, world: str) -> list[Path]:
     docs = REPO / "docs"
     dest = docs / "results" / protocol
-    prefix = str(run.resolve()).rstrip("/") + "/"
     results = {}
     for kind in ("oseg", "il", "open_world"):
         src = run / f"{kind}_{world}.json"
         if src.is_file():
-            results[kind] = _rewrite(json.loads(src.read_text()), prefix, f"runs/{protocol}/")
-        elif kind != "open_world":
+            result = json.loads(src.read_text())
+            # the run's paths as reproduce stored them (its --out, relative or absolute)
+            for prefix in {str(run).rstrip("/") + "/", str(run.resolve()) + "/"}:
+                result = _rewrite(result, prefix, f"runs/{protocol}/")
+            results[kind] = result
+        elif kind != "open_world" or len(get_split(world).novel) > 1:
             raise SystemExit(f"{src}: missing; the reproduce run of {world} did not finish")
-    written = []
-    for kind, result in results.items():
-        write_json_atomic(dest / f"{kind}_{world}.json", result)
-        written.append(dest / f"{kind}_{world}.json")
     split = get_split(world)
     parts = [oseg_markdown(results["oseg"]), il_markdown(results["il"], split)]
     if "open_world" in results:
         parts.append(open_world_markdown(results["open_world"], split))
     md = docs / f"results_{protocol}.md"
     text = md.read_text()
-    start, end = world_sections(text, world)
+    start, end = world_sections(text, world)  # refuses before anything is written
     lines = text.splitlines()
     new = "\n".join(p.rstrip("\n") + "\n" for p in parts).splitlines() + [""]
+    written = []
+    for kind, result in results.items():
+        write_json_atomic(dest / f"{kind}_{world}.json", result)
+        written.append(dest / f"{kind}_{world}.json")
     write_bytes_atomic(md, ("\n".join(lines[:start] + new + lines[end:]) + "\n").encode())
     written.append(md)
-    for fig in sorted((run / "renders").glob(f"*_{world}.png")):
-        shutil.copyfile(fig, REPO / "renders" / fig.name)
-        written.append(REPO / "renders" / fig.name)
+    if protocol == "full":  # renders/ (and the README's images) show the full protocol
+        for fig in sorted((run / "renders").glob(f"*_{world}.png")):
+            shutil.copyfile(fig, REPO / "renders" / fig.name)
+            written.append(REPO / "renders" / fig.name)
     return written
 
 

@@ -72,10 +72,12 @@ def render_score_ranks(m_c, m_o, test: LidarDataset, split: Split, path: Path,
     return save_png(score_rank_figure(m_c, m_o, scan, split, device), path)
 
 
-def top_ranked(score: np.ndarray, scored: np.ndarray, k: int) -> np.ndarray:
-    """Mask of the ``k`` scored points with the highest unknown score (ties by index)."""
+def top_ranked(score: np.ndarray, scored: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+    """Mask of the ``k`` scored points with the highest unknown score; equal scores (a
+    saturated probability) are ordered at random, so ties favour no class."""
     idx = np.flatnonzero(scored)
-    top = idx[np.argsort(-score[idx], kind="stable")[:k]]
+    jitter = np.random.default_rng(seed).random(len(idx))
+    top = idx[np.lexsort((jitter, -score[idx]))[:k]]
     mask = np.zeros(len(score), dtype=bool)
     mask[top] = True
     return mask
@@ -87,25 +89,31 @@ TOP_RGB, REST_RGB = (20, 20, 20), (205, 205, 205)
 
 def score_rank_figure(m_c, m_o, scan, split: Split, device: str = "cpu"):
     """Ground truth | MSP of M_c | REAL of M_o, each score given the same budget: its k
-    highest-scored points, k = the scan's number of novel points (a perfect score puts
-    exactly the novel object there). No λ_th is involved, so the panels show how well each
-    score *orders* the points, what AUROC and AUPR measure."""
+    highest-scored labelled points, k = the scan's number of novel points (a perfect score
+    puts exactly the novel object there). No λ_th is involved, so the panels show how well
+    each score *orders* the points, what AUROC and AUPR measure."""
     gt = model_labels(scan, split, "eval")
     scored, novel = gt != IGNORE, gt == UNKNOWN
     k = int(novel.sum())
+    if k == 0:
+        raise ValueError("the scan holds no novel point: nothing to rank")
     cam = focus_camera(scan.xyz, novel)
+    uv, _ = cam.project(scan.xyz, 960, 600)
+    in_view = (uv[:, 0] >= 0) & (uv[:, 0] < 960) & (uv[:, 1] >= 0) & (uv[:, 1] < 600)
     images = [render_points(scan.xyz, prediction_colors(gt, split), cam, 960, 600, 3.0)]
     titles = [f"ground truth: {k:,} novel points (pink)"]
     for model, method, name in ((m_c, "msp", "MSP of M_c"), (m_o, "real", "REAL of M_o")):
         score = predict_scan(model, scan, method, split.num_old, device)["score"]
         top = top_ranked(score, scored, k)
+        auroc = 100 * open_set_metrics(novel[scored], score[scored])["auroc"]
         rgb = np.where(top[:, None], np.uint8(TOP_RGB), np.uint8(REST_RGB)).astype(np.uint8)
         images.append(render_points(scan.xyz, rgb, cam, 960, 600, 3.0))
-        auroc = 100 * open_set_metrics(novel[scored], score[scored])["auroc"]
-        titles.append(f"{name}: its {k:,} most unknown points\n"
-                      f"{novel[top].mean():.0%} of them novel (AUROC on this scan {auroc:.1f})")
+        titles.append(f"{name}: its {k:,} most unknown points, {(top & ~in_view).sum():,} "
+                      f"out of view\n{novel[top].mean():.0%} of them novel "
+                      f"(AUROC on this scan {auroc:.1f})")
     callouts = object_callouts(scan.xyz, novel_objects(scan, split), cam, 960, 600)
-    legend = [("a score's top-ranked points", TOP_RGB), ("the other points", REST_RGB)]
+    legend = [("a score's top-ranked points", TOP_RGB),
+              ("the other points (unlabelled ones included)", REST_RGB)]
     return panels(images, titles, callouts=callouts, legend=legend)
 
 
