@@ -385,6 +385,40 @@ def test_a_protocol_with_sweep_seeds_trains_every_sweep_point_again(tiny_world, 
     assert opens["open-lambda_cal-0.5-seed1"].lambda_cal == 0.5
 
 
+def test_a_protocol_trains_each_world_with_its_own_epochs(tiny_world, tmp_path, monkeypatch):
+    """Protocol.per_world overrides the fields of one world only (the quick protocol trains
+    the nuScenes world's M_c, upper bound and M_o longer than the KITTI world's)."""
+    from real_mini.experiments import oseg
+
+    class Stop(Exception):
+        pass
+
+    seen: list[TrainConfig] = []
+
+    def record(cfg, force=False):
+        seen.append(cfg)
+        return tmp_path / cfg.stage / "model.pt"
+
+    def stop(*a, **k):
+        raise Stop
+
+    proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, ablations=False,
+                          per_world={"kitti": {"closed_epochs": 2, "open_epochs": 3},
+                                     "nuscenes": {"upper_epochs": 5}})
+    monkeypatch.setitem(oseg.PROTOCOLS, "probe", proto)
+    monkeypatch.setattr(oseg, "train_or_reuse", record)
+    monkeypatch.setattr(oseg, "open_dataset", stop)
+    with pytest.raises(Stop):
+        oseg.run_oseg("kitti", tmp_path, mode="probe", data=str(tiny_world), log=lambda *a: 0)
+    assert {c.stage: c.epochs for c in seen} == {"closed": 2, "upper": 1, "open": 3}
+    assert proto.closed_epochs == 1 and proto.for_world("kitti").per_world == proto.per_world
+    quick = oseg.PROTOCOLS["quick"]
+    assert quick.for_world("kitti").closed_epochs == quick.closed_epochs
+    assert quick.for_world("nuscenes").closed_epochs > quick.closed_epochs
+    with pytest.raises(TypeError):  # a misspelt field fails loudly instead of doing nothing
+        oseg.Protocol({}, 1, 1, 1, per_world={"kitti": {"closed_epoch": 2}}).for_world("kitti")
+
+
 def test_every_stage_of_a_protocol_trains_with_its_lovasz_weight(tiny_world, tmp_path,
                                                                   monkeypatch):
     """One closed-set loss per protocol: M_o and M_i are fine-tuned with the Lovász term

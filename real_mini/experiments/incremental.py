@@ -53,7 +53,7 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
     """Tab. 3 / Tab. 4 (+ Tab. 5 and Fig. 7 on the nuScenes world) from an OSeg result."""
     world, root = oseg["world"], Path(oseg["data"])
     split = get_split(world)
-    proto = PROTOCOLS[mode]
+    proto = PROTOCOLS[mode].for_world(world)
     out = Path(out)
     runs = out / "runs" / world
     ck = oseg["checkpoints"]

@@ -64,7 +64,7 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
     """The loop over every novel class of a world, next to the all-labels sequential run."""
     world, root = oseg["world"], Path(oseg["data"])
     split = get_split(world)
-    proto = PROTOCOLS[mode]
+    proto = PROTOCOLS[mode].for_world(world)
     out = Path(out)
     runs = out / "runs" / world
     train_set, test = open_dataset(root, "train"), open_dataset(root, "test")

@@ -9,6 +9,7 @@ from the val split; every reported number is measured on the test split.
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -70,6 +71,14 @@ class Protocol:
     discovery_min_points: int = 15
     batch_size: int = 1
     seed: int = 0
+    # Protocol fields of one world where they differ from the rest (the quick protocol's
+    # nuScenes world trains M_c, the upper bound and M_o longer: its scans cost a third of
+    # a KITTI-world scan's step; docs/decisions.md, "quick protocol, nuScenes-world epochs")
+    per_world: dict[str, dict] = field(default_factory=dict)
+
+    def for_world(self, world: str) -> Protocol:
+        """This protocol with ``world``'s own fields of :attr:`per_world` applied."""
+        return dataclasses.replace(self, **self.per_world.get(world, {}))
 
 
 SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
@@ -80,7 +89,9 @@ PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
                       il_epochs=3, il_rc_lr_scale=30.0,
                       recipe={"kitti": {"lambda_syn": 0.5}, "nuscenes": {"synthesis": "ground"}},
-                      discovery_tpr=0.7, discovery_min_points=5),
+                      discovery_tpr=0.7, discovery_min_points=5,
+                      per_world={"nuscenes": {"closed_epochs": 30, "upper_epochs": 30,
+                                              "open_epochs": 6}}),
     # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("more train
     # scans and steps for M_c", "IL schedule", "Lovász in the fine-tuning stages"); the
     # train scans do not depend on the val / test counts, so the trained models do not either
@@ -138,7 +149,7 @@ def run_oseg(
     """
     if protocol is None and mode not in PROTOCOLS:
         raise ConfigError(f"mode {mode!r} unknown; use quick or full")
-    proto = protocol or PROTOCOLS[mode]
+    proto = (protocol or PROTOCOLS[mode]).for_world(world)
     out = Path(out)
     split = get_split(world)
     timings: dict[str, float] = {}
