@@ -419,6 +419,38 @@ def test_a_protocol_trains_each_world_with_its_own_epochs(tiny_world, tmp_path, 
         oseg.Protocol({}, 1, 1, 1, per_world={"kitti": {"closed_epoch": 2}}).for_world("kitti")
 
 
+def test_reals_il_steps_weigh_l_syn_by_the_protocols_il_lambda_syn(tiny_world, tmp_path,
+                                                                   monkeypatch):
+    """Protocol.il_lambda_syn reaches REAL's IL runs and the loop's rounds, not the baselines'
+    (which synthesize nothing) nor M_o's."""
+    from real_mini.experiments import incremental, oseg
+
+    class Stop(Exception):
+        pass
+
+    seen: list[TrainConfig] = []
+
+    def record(cfg, force=False):
+        seen.append(cfg)
+        return tmp_path / cfg.stage / "model.pt"
+
+    def stop(*a, **k):
+        raise Stop  # evaluation starts: the runs are all this test needs
+
+    proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, ablations=False,
+                          il_lambda_syn=0.3)
+    monkeypatch.setitem(oseg.PROTOCOLS, "probe", proto)
+    monkeypatch.setattr(incremental, "train_or_reuse", record)
+    monkeypatch.setattr(incremental, "open_dataset", stop)
+    ck = {"closed": "c.pt", "upper": "u.pt", "open-real": "o.pt"}
+    with pytest.raises(Stop):
+        incremental.run_il({"world": "kitti", "data": str(tiny_world), "checkpoints": ck},
+                           tmp_path, mode="probe")
+    weights = {c.il.method: c.syn.lambda_syn for c in seen}
+    assert weights == {"finetune": 1.0, "feature": 1.0, "lwf": 1.0, "real": 0.3}
+    assert oseg.PROTOCOLS["full"].il_lambda_syn == 1.0  # the paper's, until measured there
+
+
 def test_every_stage_of_a_protocol_trains_with_its_lovasz_weight(tiny_world, tmp_path,
                                                                   monkeypatch):
     """One closed-set loss per protocol: M_o and M_i are fine-tuned with the Lovász term
@@ -436,7 +468,8 @@ def test_every_stage_of_a_protocol_trains_with_its_lovasz_weight(tiny_world, tmp
             raise Stop  # the first fine-tuning run is all this test needs
         return tmp_path / cfg.stage / "model.pt"
 
-    proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, lovasz=0.5)
+    proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, lovasz=0.5,
+                          il_lambda_syn=0.4)
     monkeypatch.setitem(oseg.PROTOCOLS, "probe", proto)
     monkeypatch.setattr(oseg, "train_or_reuse", record)
     monkeypatch.setattr(incremental, "train_or_reuse", record)
@@ -459,3 +492,4 @@ def test_every_stage_of_a_protocol_trains_with_its_lovasz_weight(tiny_world, tmp
                                        "incremental"]
     assert seen[-1].il.novel_labels is not None  # that one is the loop's
     assert all(c.lovasz == 0.5 for c in seen)
+    assert seen[-1].syn.lambda_syn == proto.il_lambda_syn

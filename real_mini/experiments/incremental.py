@@ -63,6 +63,8 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
         # the raised RC rate is REAL's: at x30 the baselines' new-class logit swamps the
         # old classes (Feature extraction and LwF fell to mIoU_old 0; docs/decisions.md)
         scale = proto.il_rc_lr_scale if method == "real" else 1.0
+        if method == "real":
+            kw = {"lambda_syn": proto.il_lambda_syn, **kw}
         return TrainConfig.from_dict(dict(
             stage="incremental", data=str(root), out=str(runs / name), world=world, init=init,
             step=step, epochs=proto.il_epochs, method=method, rc_lr_scale=scale,

@@ -31,7 +31,7 @@ from real_mini.evaluation.discovery import (
 from real_mini.evaluation.evaluate import il_metrics, pick_model_threshold, predict_scan
 from real_mini.experiments.oseg import PROTOCOLS, train_or_reuse
 from real_mini.model.network import load_checkpoint
-from real_mini.training.config import Incremental, Runtime, TrainConfig
+from real_mini.training.config import Incremental, Runtime, Synthesis, TrainConfig
 
 
 def discovery_round(
@@ -85,6 +85,7 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
                           world=world, init=init, epochs=proto.il_epochs,
                           rc_lr_scale=proto.il_rc_lr_scale, batch_size=proto.batch_size,
                           seed=proto.seed, lovasz=proto.lovasz,
+                          syn=Synthesis(lambda_syn=proto.il_lambda_syn),
                           il=Incremental(step=k, novel_labels=str(label_file)),
                           runtime=Runtime(device=device))
         init = str(train_or_reuse(cfg, force))

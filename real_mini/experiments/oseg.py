@@ -53,6 +53,10 @@ class Protocol:
     sweep_seeds: tuple[int, ...] = ()
     il_epochs: int = 4
     il_rc_lr_scale: float = 1.0  # TrainConfig.rc_lr_scale of REAL's IL steps
+    # λ_syn of REAL's IL steps (Eq. 11's L_syn on the classes still unknown; the last step has
+    # none): the quick protocol's short steps forget less with a lighter one (docs/decisions.md,
+    # "L_syn in the quick protocol's IL steps")
+    il_lambda_syn: float = 1.0
     # weight of the Lovász-softmax term in every stage: fine-tuning M_c without the loss
     # it learned with undid its small classes (docs/decisions.md, "Lovász in fine-tuning")
     lovasz: float = 0.0
@@ -87,7 +91,7 @@ SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
 DEFAULTS = {"lambda_syn": 1.0, "lambda_cal": 0.1, "num_redundant": 3}
 PROTOCOLS = {
     "quick": Protocol({"train": 24, "val": 6, "test": 8}, 10, 3, 10, ablations=False,
-                      il_epochs=3, il_rc_lr_scale=30.0,
+                      il_epochs=3, il_rc_lr_scale=30.0, il_lambda_syn=0.1,
                       recipe={"kitti": {"lambda_syn": 0.5}, "nuscenes": {"synthesis": "ground"}},
                       discovery_tpr=0.7, discovery_min_points=5,
                       per_world={"nuscenes": {"closed_epochs": 30, "upper_epochs": 30,
