@@ -352,22 +352,35 @@ def test_sweep_points_spread_over_seeds_in_the_table_and_figure():
     assert "one seed per point" in one.texts[0].get_text() and not one.axes[0].containers
 
 
-def test_a_protocol_with_sweep_seeds_trains_every_sweep_point_again(tiny_world, tmp_path,
-                                                                    monkeypatch):
-    from real_mini.experiments import oseg
 
-    class Stop(Exception):
-        pass
+class Stop(Exception):
+    """Raised where a protocol's evaluation would start: its training configs are all a test
+    of what it trains needs."""
 
+
+def stop(*a, **k):
+    raise Stop
+
+
+@pytest.fixture
+def recorder(tmp_path):
+    """A stand-in for ``train_or_reuse`` that records each config (``recorder.seen``) and
+    returns a checkpoint path without training."""
     seen: list[TrainConfig] = []
 
     def record(cfg, force=False):
         seen.append(cfg)
         return tmp_path / cfg.stage / "model.pt"
 
-    def stop(*a, **k):
-        raise Stop  # evaluation starts: the runs are all this test needs
+    record.seen = seen
+    return record
 
+
+def test_a_protocol_with_sweep_seeds_trains_every_sweep_point_again(tiny_world, tmp_path,
+                                                                    monkeypatch, recorder):
+    from real_mini.experiments import oseg
+
+    seen, record = recorder.seen, recorder
     proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, ablations=False,
                           sweeps={"lambda_cal": [0.5]}, sweep_seeds=(1, 2))
     monkeypatch.setitem(oseg.PROTOCOLS, "probe", proto)
@@ -385,23 +398,13 @@ def test_a_protocol_with_sweep_seeds_trains_every_sweep_point_again(tiny_world, 
     assert opens["open-lambda_cal-0.5-seed1"].lambda_cal == 0.5
 
 
-def test_a_protocol_trains_each_world_with_its_own_epochs(tiny_world, tmp_path, monkeypatch):
+def test_a_protocol_trains_each_world_with_its_own_epochs(tiny_world, tmp_path, monkeypatch,
+                                                          recorder):
     """Protocol.per_world overrides the fields of one world only (the quick protocol trains
     the nuScenes world's M_c, upper bound and M_o longer than the KITTI world's)."""
     from real_mini.experiments import oseg
 
-    class Stop(Exception):
-        pass
-
-    seen: list[TrainConfig] = []
-
-    def record(cfg, force=False):
-        seen.append(cfg)
-        return tmp_path / cfg.stage / "model.pt"
-
-    def stop(*a, **k):
-        raise Stop
-
+    seen, record = recorder.seen, recorder
     proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, ablations=False,
                           per_world={"kitti": {"closed_epochs": 2, "open_epochs": 3},
                                      "nuscenes": {"upper_epochs": 5}})
@@ -420,23 +423,12 @@ def test_a_protocol_trains_each_world_with_its_own_epochs(tiny_world, tmp_path, 
 
 
 def test_reals_il_steps_weigh_l_syn_by_the_protocols_il_lambda_syn(tiny_world, tmp_path,
-                                                                   monkeypatch):
+                                                                   monkeypatch, recorder):
     """Protocol.il_lambda_syn reaches REAL's IL runs and the loop's rounds, not the baselines'
     (which synthesize nothing) nor M_o's."""
     from real_mini.experiments import incremental, oseg
 
-    class Stop(Exception):
-        pass
-
-    seen: list[TrainConfig] = []
-
-    def record(cfg, force=False):
-        seen.append(cfg)
-        return tmp_path / cfg.stage / "model.pt"
-
-    def stop(*a, **k):
-        raise Stop  # evaluation starts: the runs are all this test needs
-
+    seen, record = recorder.seen, recorder
     proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, ablations=False,
                           il_lambda_syn=0.3)
     monkeypatch.setitem(oseg.PROTOCOLS, "probe", proto)
