@@ -352,6 +352,37 @@ def test_sweep_points_spread_over_seeds_in_the_table_and_figure():
     assert "one seed per point" in one.texts[0].get_text() and not one.axes[0].containers
 
 
+def test_the_recipes_seeds_shade_its_noise_across_every_sweep_panel():
+    """Full-protocol results seed the recipe only: one seed per sweep point, the recipe's
+    range shaded in each panel and printed in the table; the other points say "one seed"."""
+    from real_mini.experiments.oseg import oseg_markdown
+    from real_mini.rendering.plots import sweep_plot
+
+    def row(x):
+        r = {"aupr": x, "aupr_ap": x, "auroc": x + 50, "fpr95": x, "miou_old": x,
+             "miou_novel": x, "miou": x, "threshold": 0.5}
+        return {**r, "val": {**r, "aupr": x + 1}}
+
+    variants = {"real": row(10.0), "lambda_cal=0.1": row(10.0), "lambda_cal=0.5": row(30.0)}
+    seeds = {"real": {"1": row(12.0), "2": row(8.0)}, "lambda_cal=0.1": {"1": row(12.0),
+                                                                        "2": row(8.0)}}
+    result = {"world": "kitti", "variants": variants, "variant_seeds": seeds, "timings_s": {},
+              "table1": {m: row(5.0) for m in ("closed", "msp", "maxlogit", "real")}}
+    md = oseg_markdown(result)
+    assert "| lambda_cal | 0.1 |" in md and "10.0 (8.0-12.0) | 60.0 (58.0-62.0) |" in md
+    assert "| one seed | one seed |" in md
+    points = {"lambda_cal": [(0.1, [variants["real"], *seeds["real"].values()]),
+                             (0.5, [variants["lambda_cal=0.5"]])]}
+    fig = sweep_plot(points, {"lambda_cal": 0.1})
+    assert "shaded: the recipe's range over 3 training seeds" in fig.texts[0].get_text()
+    aupr = fig.axes[0]
+    bands = sorted(tuple(np.round(p.get_extents().transformed(aupr.transData.inverted())
+                                  .intervaly, 6)) for p in aupr.patches)
+    assert bands == [(8.0, 12.0), (9.0, 13.0)]  # test, val: the recipe's lowest to highest
+    assert len(aupr.containers) == 2  # a range bar at the recipe only, per split
+    assert "one seed per point" in sweep_plot(points).texts[0].get_text()  # no recipe, no band
+
+
 
 class Stop(Exception):
     """Raised where a protocol's evaluation would start: its training configs are all a test
@@ -376,8 +407,8 @@ def recorder(tmp_path):
     return record
 
 
-def test_a_protocol_with_sweep_seeds_trains_every_sweep_point_again(tiny_world, tmp_path,
-                                                                    monkeypatch, recorder):
+def test_a_protocol_with_sweep_seeds_trains_the_recipe_again(tiny_world, tmp_path, monkeypatch,
+                                                             recorder):
     from real_mini.experiments import oseg
 
     seen, record = recorder.seen, recorder
@@ -389,13 +420,11 @@ def test_a_protocol_with_sweep_seeds_trains_every_sweep_point_again(tiny_world, 
     with pytest.raises(Stop):
         oseg.run_oseg("kitti", tmp_path, mode="probe", data=str(tiny_world), log=lambda *a: 0)
     opens = {Path(c.out).name: c for c in seen if c.stage == "open"}
-    assert sorted(opens) == ["open-lambda_cal-0.5", "open-lambda_cal-0.5-seed1",
-                             "open-lambda_cal-0.5-seed2", "open-real", "open-real-seed1",
+    assert sorted(opens) == ["open-lambda_cal-0.5", "open-real", "open-real-seed1",
                              "open-real-seed2"]
     assert opens["open-real-seed2"].seed == 2 and opens["open-real"].seed == proto.seed
     assert opens["open-real-seed1"].updated(seed=proto.seed, out=opens["open-real"].out) \
         == opens["open-real"]  # only the seed differs
-    assert opens["open-lambda_cal-0.5-seed1"].lambda_cal == 0.5
 
 
 def test_a_protocol_trains_each_world_with_its_own_epochs(tiny_world, tmp_path, monkeypatch,

@@ -49,7 +49,7 @@ class Protocol:
     upper_epochs: int
     sweeps: dict[str, list[float]] = field(default_factory=dict)  # Fig. 6: KITTI world only
     ablations: bool = True
-    # further training seeds of every sweep point, for Fig. 6's spread (the first is ``seed``)
+    # further training seeds of the recipe's M_o, Fig. 6's noise level (the first is ``seed``)
     sweep_seeds: tuple[int, ...] = ()
     il_epochs: int = 4
     il_rc_lr_scale: float = 1.0  # TrainConfig.rc_lr_scale of REAL's IL steps
@@ -202,8 +202,9 @@ def run_oseg(
                 **kw)
         open_ckpts[name] = train_or_reuse(c, force)
     timings["train open"] = time.time() - t0
-    # Fig. 6's spread: every sweep point (the recipe included) again with further seeds
-    points = [k for k in open_runs if k == "real" or "=" in k] if sweeps else []
+    # Fig. 6's noise level: the recipe again with further seeds (every sweep point would
+    # cost 2 x 8 more M_o runs; docs/decisions.md, "Fig. 6's seed spread")
+    points = ["real"] if sweeps else []
     t0 = time.time()
     seeded = {(name, s): train_or_reuse(cfg(f"open-{name.replace('=', '-')}-seed{s}", "open",
                                             proto.open_epochs, init=str(closed),
@@ -369,13 +370,15 @@ def oseg_markdown(result: dict) -> str:
                 cells = _metric_cells(variants[k])
                 if seeds:
                     rows_k = seed_rows(result, k)
-                    cells += "".join(f" {_spread([r[m] for r in rows_k])} |"
-                                     for m in ("aupr", "auroc"))
+                    cells += "".join(f" {_spread([r[m] for r in rows_k])} |" if len(rows_k) > 1
+                                     else " one seed |" for m in ("aupr", "auroc"))
                 lines.append(f"| {p} | {k.split('=')[1]} | {cells}")
         if seeds:
             lines += ["", "The seed columns: mean (lowest-highest) over the protocol's seed and "
-                      "its further sweep seeds, every run from the same M_c; the other columns "
-                      "are the protocol's seed."]
+                      "its further seeds, every run from the same M_c (the recipe's value of each "
+                      "parameter is the recipe's own run, so its range is the seed noise a "
+                      "difference between sweep points must exceed); the other columns are the "
+                      "protocol's seed."]
         lines.append("")
     t = result["timings_s"]  # in the order the stages ran (the JSON sorts its keys)
     order = ["data", "train closed", "train upper", "train open", "evaluate", "figures"]

@@ -89,18 +89,23 @@ def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, Sequence[dict]]]],
 
     ``sweeps`` maps a parameter to its points, each (value, one result row per training
     seed). One row per metric with its own zoomed axis (the differences are a few points),
-    test solid and val dashed (val is where a value would be chosen); with several seeds the
-    line is their mean and the bar their lowest to highest. ``recipe`` (parameter -> value)
-    marks the value every other sweep holds fixed.
+    test solid and val dashed (val is where a value would be chosen); a point with several
+    seeds is their mean with a bar from the lowest to the highest. ``recipe`` (parameter ->
+    value) marks the value every other sweep holds fixed; where the recipe's point has
+    several seeds, their range is shaded across its panel: the seed noise that a difference
+    between sweep points must exceed to mean anything.
     """
     recipe = recipe or {}
     metrics = (("aupr", "AUPR"), ("auroc", "AUROC"), ("miou_old", "mIoU_old"))
-    n_seeds = max(len(rows) for points in sweeps.values() for _, rows in points)
+    counts = [len(rows) for points in sweeps.values() for _, rows in points]
+    recipe_seeds = max((len(rows) for p, points in sweeps.items() for v, rows in points
+                        if v == recipe.get(p)), default=1)
     fig = _figure(3.6 * len(sweeps), 6.4)
     axes = fig.subplots(len(metrics), len(sweeps), squeeze=False)
     for col, (param, points) in enumerate(sweeps.items()):
         points = sorted(points, key=lambda p: p[0])
         x = np.arange(len(points))
+        swept = [p[0] for p in points]
         for row, (key, name) in enumerate(metrics):
             ax = axes[row, col]
             for split, style, colour, shift in (("test", "o-", "tab:blue", -0.04),
@@ -111,12 +116,16 @@ def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, Sequence[dict]]]],
                           for _, rows in points]
                 mean = np.array([np.mean(v) for v in values])
                 ax.plot(x + shift, mean, style, color=colour, label=split)
-                if n_seeds > 1:
-                    low = mean - [min(v) for v in values]
-                    high = np.array([max(v) for v in values]) - mean
-                    ax.errorbar(x + shift, mean, yerr=[low, high], fmt="none", ecolor=colour,
-                                capsize=3, alpha=0.7)
-            swept = [p[0] for p in points]
+                multi = [i for i, v in enumerate(values) if len(v) > 1]
+                if multi:
+                    low = [mean[i] - min(values[i]) for i in multi]
+                    high = [max(values[i]) - mean[i] for i in multi]
+                    ax.errorbar(x[multi] + shift, mean[multi], yerr=[low, high], fmt="none",
+                                ecolor=colour, capsize=3, alpha=0.7)
+                if recipe.get(param) in swept and recipe_seeds > 1:
+                    at = values[swept.index(recipe[param])]
+                    ax.axhspan(min(at), max(at), color=colour, alpha=0.12, lw=0, zorder=0,
+                               label=f"{split}: the recipe's seed range")
             ax.set_xticks(list(x), [f"{v:g}" + ("\n(recipe)" if v == recipe.get(param) else "")
                                     for v in swept])
             if recipe.get(param) in swept:
@@ -129,9 +138,14 @@ def sweep_plot(sweeps: Mapping[str, Sequence[tuple[float, Sequence[dict]]]],
                 ax.set_xlabel(param)
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
-    seeds = (f"mean and range over {n_seeds} training seeds of M_o (one M_c)" if n_seeds > 1
-             else "one seed per point")
-    fig.suptitle(f"sweeps around the protocol's recipe: one parameter changed at a time, "
+    if min(counts) > 1:
+        seeds = f"mean and range over {min(counts)} training seeds of M_o (one M_c)"
+    elif recipe_seeds > 1:
+        seeds = (f"one seed per point, the recipe the mean of {recipe_seeds}; shaded: the "
+                 f"recipe's range over {recipe_seeds} training seeds of M_o (one M_c)")
+    else:
+        seeds = "one seed per point"
+    fig.suptitle(f"sweeps around the protocol's recipe: one parameter changed at a time\n"
                  f"{seeds}", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
     return fig

@@ -31,19 +31,22 @@ CHECKPOINTS = Path(os.environ.get("REAL_MINI_CHECKPOINTS") or REPO / "data_sampl
 #: directory the kernel starts in (a notebook's own folder in Jupyter and under nbval), or
 #: ``$REAL_MINI_WORK``: never inside the installed package.
 WORK = Path(os.environ.get("REAL_MINI_WORK") or Path.cwd() / "_work").resolve()
-#: a backbone small enough to train in about a minute on 2 cores.
-TINY_MODEL = {"widths": [8, 16, 32], "feat_dim": 32}
 TINY_SIZES = {"train": 8, "val": 2, "test": 4}
 #: the tiny world where notebooks 3 and 5 rank methods: on 4 test scans one object decides
 #: AUPR and the IL ranking, 12 hold enough novel objects for the ranking to be the method's
 RANKING_SIZES = {**TINY_SIZES, "test": 12}
 RENDER_SIZE = {"width": 960, "height": 600}
-#: what ``course_model(..., retrain=True)`` trains live: a tiny M_c, then M_o from it
-#: (r = the world's ``num_redundant_for``, so every novel class can be promoted in turn),
-#: and the schedule of notebook 5's live IL runs.
+#: what ``course_model(..., retrain=True)`` trains live on the tiny world's 8 train scans:
+#: M_c with the default backbone (240 steps, about 35 s on 2 cores), then M_o from it (r =
+#: the world's ``num_redundant_for``, so every novel class can be promoted in turn), and
+#: the schedule of notebook 5's live IL runs. A 37 k-parameter backbone trained 8 epochs
+#: instead reached test mIoU_old 16 on notebook 5's 12 test scans, too weak for its lesson
+#: (docs/decisions.md, "live models of the course").
 LIVE_RECIPES = {
-    "closed": {"epochs": 8, "lr": 0.02, "batch_size": 2, "model": TINY_MODEL},
-    "open": {"epochs": 4, "batch_size": 2},
+    "closed": {"epochs": 30, "batch_size": 1},
+    # picked on 12 val scans of the tiny world's seed: the highest AUROC whose mIoU_old stays
+    # within 3 points of M_c's (the quick protocol's rule; docs/decisions.md, "live models")
+    "open": {"epochs": 8, "batch_size": 1, "lr": 1e-4},
     # notebook 5's IL step from the shipped M_o, at the quick protocol's rates: 6 epochs of the
     # 8 tiny train scans, twice the quick run's 3, where REAL's val mIoU trailed Feature
     # extraction's on both seeds probed (docs/decisions.md, "IL schedule")
