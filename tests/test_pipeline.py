@@ -317,15 +317,18 @@ def test_per_class_table_scores_each_old_class_and_names_the_ones_below_the_goal
     assert "below IoU 40 for M_c: truck." in md
 
 
+def _sweep_row(x: float, val_aupr_offset: float = 0.0) -> dict:
+    """A result row of one M_o run, every metric derived from ``x`` (AUROC ``x + 50``)."""
+    r = {"aupr": x, "aupr_ap": x, "auroc": x + 50, "fpr95": x, "miou_old": x,
+         "miou_novel": x, "miou": x, "threshold": 0.5}
+    return {**r, "val": {**r, "aupr": x + val_aupr_offset}}
+
+
 def test_sweep_points_spread_over_seeds_in_the_table_and_figure():
     from real_mini.experiments.oseg import oseg_markdown
     from real_mini.rendering.plots import sweep_plot
 
-    def row(x):
-        r = {"aupr": x, "aupr_ap": x, "auroc": x + 50, "fpr95": x, "miou_old": x,
-             "miou_novel": x, "miou": x, "threshold": 0.5}
-        return {**r, "val": dict(r)}
-
+    row = _sweep_row
     variants = {"real": row(10.0), "lambda_cal=0.1": row(10.0), "lambda_cal=0.5": row(30.0)}
     seeds = {"real": {"1": row(12.0)}, "lambda_cal=0.1": {"1": row(12.0)},
              "lambda_cal=0.5": {"1": row(34.0)}}
@@ -359,9 +362,7 @@ def test_the_recipes_seeds_shade_its_noise_across_every_sweep_panel():
     from real_mini.rendering.plots import sweep_plot
 
     def row(x):
-        r = {"aupr": x, "aupr_ap": x, "auroc": x + 50, "fpr95": x, "miou_old": x,
-             "miou_novel": x, "miou": x, "threshold": 0.5}
-        return {**r, "val": {**r, "aupr": x + 1}}
+        return _sweep_row(x, val_aupr_offset=1.0)  # val's band apart from test's
 
     variants = {"real": row(10.0), "lambda_cal=0.1": row(10.0), "lambda_cal=0.5": row(30.0)}
     seeds = {"real": {"1": row(12.0), "2": row(8.0)}, "lambda_cal=0.1": {"1": row(12.0),

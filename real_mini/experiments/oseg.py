@@ -202,14 +202,12 @@ def run_oseg(
                 **kw)
         open_ckpts[name] = train_or_reuse(c, force)
     timings["train open"] = time.time() - t0
-    # Fig. 6's noise level: the recipe again with further seeds (every sweep point would
-    # cost 2 x 8 more M_o runs; docs/decisions.md, "Fig. 6's seed spread")
-    points = ["real"] if sweeps else []
+    # Fig. 6's noise level: the recipe's M_o again with further seeds (every sweep point
+    # would cost 2 x 8 more M_o runs; docs/decisions.md, "Fig. 6's seed spread")
     t0 = time.time()
-    seeded = {(name, s): train_or_reuse(cfg(f"open-{name.replace('=', '-')}-seed{s}", "open",
-                                            proto.open_epochs, init=str(closed),
-                                            **{**open_runs[name], "seed": s}), force)
-              for name in points for s in proto.sweep_seeds}
+    seeded = {s: train_or_reuse(cfg(f"open-real-seed{s}", "open", proto.open_epochs,
+                                    init=str(closed), **{**centre, "seed": s}), force)
+              for s in (proto.sweep_seeds if sweeps else ())}
     if seeded:
         timings["train open, further seeds"] = time.time() - t0
 
@@ -236,14 +234,14 @@ def run_oseg(
         variants[name] = variants["real"]
     timings["evaluate"] = time.time() - t0
     t0 = time.time()
-    variant_seeds: dict[str, dict[str, dict]] = {}
-    for (name, s), path in seeded.items():
+    recipe_seeds: dict[str, dict] = {}
+    for s, path in seeded.items():
         model, _ = load_checkpoint(path, split=split, stage="open")
-        row = evaluate_methods(model, val, test, split, ["real"], device)["real"][0]
-        variant_seeds.setdefault(name, {})[str(s)] = row
-    for name in aliases:
-        if "=" in name and "real" in variant_seeds:
-            variant_seeds[name] = variant_seeds["real"]
+        recipe_seeds[str(s)] = evaluate_methods(model, val, test, split, ["real"],
+                                                device)["real"][0]
+    # a sweep point at the recipe's value is the recipe's own run, its seeds included
+    variant_seeds = {name: recipe_seeds for name in ("real", *aliases)
+                     if name == "real" or "=" in name} if recipe_seeds else {}
     if seeded:
         timings["evaluate, further seeds"] = time.time() - t0
 

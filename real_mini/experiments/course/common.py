@@ -41,7 +41,7 @@ RENDER_SIZE = {"width": 960, "height": 600}
 #: the world's ``num_redundant_for``, so every novel class can be promoted in turn), and
 #: the schedule of notebook 5's live IL runs. A 37 k-parameter backbone trained 8 epochs
 #: instead reached test mIoU_old 16 on notebook 5's 12 test scans, too weak for its lesson
-#: (docs/decisions.md, "live models of the course").
+#: (docs/decisions.md, "live models").
 LIVE_RECIPES = {
     "closed": {"epochs": 30, "batch_size": 1},
     # picked on 12 val scans of the tiny world's seed: the highest AUROC whose mIoU_old stays
