@@ -68,20 +68,6 @@ def test_scores_from_one_forward_pass_equal_one_method_at_a_time(tiny_world, tmp
         assert json.dumps(together[method][0], sort_keys=True) == json.dumps(row, sort_keys=True)
         np.testing.assert_array_equal(together[method][1].score, c.score)
 
-    # every scored row also holds Fig. 5's λ_th (how the "tpr" rule picks it: test_metrics)
-    from real_mini.evaluation.evaluate import EQUAL_RECALL, collect_methods, threshold_of
-    from real_mini.experiments.comparison import figure_thresholds
-
-    cv = collect_methods(model, val, split, ["msp"], max_scans=2)["msp"]
-    th = together["msp"][0]["threshold_equal_recall"]
-    assert th == threshold_of(cv, "tpr", EQUAL_RECALL)
-    assert "threshold_equal_recall" not in together["closed"][0]  # no score, no λ_th
-    rows = {"msp": together["msp"][0], "real": {**together["msp"][0], "threshold": 0.25}}
-    assert figure_thresholds(rows) == ({"msp": th, "real": th}, "50% val recall")
-    del rows["real"]["threshold_equal_recall"]  # a row written before the equal-recall λ_th
-    assert figure_thresholds(rows) == (
-        {"msp": together["msp"][0]["threshold"], "real": 0.25}, "best val F1")
-
 
 def test_fig5_boxes_the_novel_objects_on_every_panel(tiny_world):
     from matplotlib.patches import Rectangle
@@ -100,9 +86,49 @@ def test_fig5_boxes_the_novel_objects_on_every_panel(tiny_world):
     found = np.concatenate(objects["other-vehicle"])
     assert len(found) == len(set(found)) and novel[found].all() and len(found) > 0
     model = RealNet(ModelConfig(num_classes=split.num_old, num_redundant=3, **SMALL)).eval()
-    fig = comparison_figure(model, model, scan, split, {"msp": 0.5, "real": 0.5})
+    fig = comparison_figure(model, model, scan, split)
     boxes = [sum(isinstance(p, Rectangle) for p in ax.patches) for ax in fig.axes if ax.images]
     assert len(boxes) == 4 and min(boxes) >= 1
+
+
+def test_scan_thresholds_flag_the_recall_asked_even_with_tied_scores():
+    from real_mini.experiments.comparison import scan_thresholds
+
+    novel = np.array([True] * 4 + [False] * 4)
+    scores = {"a": np.array([0.9, 0.8, 0.2, 0.1, 0.5, 0.0, 0.0, 0.0]),
+              "tied": np.array([1.0, 1.0, 1.0, 0.3, 1.0, 0.0, 0.0, 0.0])}
+    th = scan_thresholds(scores, novel, 0.5)
+    assert np.mean(scores["a"][novel] >= th["a"]) == 0.5 and th["a"] == 0.8
+    assert np.mean(scores["tied"][novel] >= th["tied"]) == 0.75  # ties: at least the recall
+    with pytest.raises(ValueError, match="no novel point"):
+        scan_thresholds(scores, np.zeros(8, dtype=bool))
+
+
+def test_typical_scan_is_nearest_both_split_aurocs_among_large_objects(monkeypatch):
+    """Fig. 5's scan: neither method's best scan, but the one most like the whole split."""
+    from types import SimpleNamespace
+
+    import real_mini.experiments.comparison as comparison
+    from real_mini.data.taxonomy import UNKNOWN, get_split
+
+    rng = np.random.default_rng(0)
+    n = 400
+    # per scan: novel points, and how far each score lifts them over the rest (AUROC)
+    scans = [SimpleNamespace(novel=k, lift={"msp": a, "real": b})
+             for k, a, b in [(0, 0, 0), (200, 3.0, 3.0),  # no novel point / MSP's best
+                             (120, 0.0, 0.5), (100, 0.3, 2.0), (5, 0.3, 2.0), (5, 0.3, 2.0)]]
+    monkeypatch.setattr(comparison, "model_labels", lambda scan, split, view: np.where(
+        np.arange(n) < scan.novel, UNKNOWN, 1))
+
+    def fake_predict(model, scan, method, num_old, device):
+        novel = np.arange(n) < scan.novel
+        return {"score": rng.normal(size=n) + novel * scan.lift[method]}
+
+    monkeypatch.setattr(comparison, "predict_scan", fake_predict)
+    data = type("D", (), {"root": "fake", "__len__": lambda self: len(scans),
+                          "__getitem__": lambda self, i: scans[i]})()
+    # scan 3 is like the split on both scores; scans 4 and 5 too, but their objects are small
+    assert comparison.typical_scan(None, None, data, get_split("kitti")) == 3
 
 
 def test_top_ranked_takes_the_k_highest_scored_points_only():

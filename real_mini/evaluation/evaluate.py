@@ -113,12 +113,6 @@ def collect_methods(
     return {m: Collected(target, pred, np.concatenate(scores[m])) for m in methods}
 
 
-#: The second λ_th of every scored Tab. 1 row, besides the best-F1 one: the score that flags
-#: this share of the val split's novel points. Figures that set methods side by side (Fig. 5)
-#: use it, so they compare what else each method flags at the same recall.
-EQUAL_RECALL = 0.5
-
-
 def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device: str = "cpu",
                          rule: str = "f1", method: str = "real", max_scans: int | None = None,
                          tpr: float = TARGET_TPR) -> float:
@@ -259,8 +253,6 @@ def evaluate_methods(
         if cv is not None and SCORES[method].has_score and SCORES[method].model != "upper":
             threshold = threshold_of(cv[method])
         row = oseg_metrics(ct[method], split, method, threshold)
-        if threshold is not None:
-            row["threshold_equal_recall"] = threshold_of(cv[method], "tpr", EQUAL_RECALL)
         if cv is not None:
             row["val"] = oseg_metrics(cv[method], split, method, threshold)
         results[method] = (row, ct[method])

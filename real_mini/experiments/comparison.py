@@ -4,18 +4,14 @@ same scan with each score's top-ranked points (no λ_th at all)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
-from real_mini.data.dataset import LidarDataset, model_labels, most_novel_scan, novel_objects
+from real_mini.data.dataset import LidarDataset, model_labels, novel_objects
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
-from real_mini.evaluation.evaluate import (
-    EQUAL_RECALL,
-    pick_model_threshold,
-    predict_open,
-    predict_scan,
-)
+from real_mini.evaluation.evaluate import predict_open, predict_scan
 from real_mini.evaluation.metrics import open_set_metrics
 from real_mini.rendering.figures import panels, save_png
 from real_mini.rendering.renderer import render_points
@@ -26,49 +22,67 @@ from real_mini.rendering.views import (
     prediction_panels,
 )
 
-#: Fig. 5 sets MSP and REAL to the same recall, each at the λ_th that flags this share of the
-#: val split's novel points: the panels then differ in what else a method flags. At each
-#: method's best-F1 λ_th (Tab. 1's mIoU columns) a near-chance score such as MSP's is best
-#: flagging nearly everything or nothing, and the figure compared two arbitrary recalls.
-FIG5_TPR = EQUAL_RECALL
-_FIG5_RULE = f"{FIG5_TPR:.0%} val recall"
+#: Fig. 5 sets MSP and REAL to the same recall on the scan it shows: each at the λ_th that
+#: flags this share of the scan's novel points, so the panels differ only in what else a
+#: method flags, the trade AUROC sums up. A λ_th picked on val does not keep its recall on
+#: one scan (docs/decisions.md, "Fig. 5's scan and operating point").
+FIG5_TPR = 0.5
 
 
-def equal_recall_thresholds(rows: dict[str, dict] | None) -> dict[str, float] | None:
-    """λ_th of MSP and REAL at :data:`FIG5_TPR` val recall from their Tab. 1 rows; None for
-    rows written before they held it."""
-    if rows and all("threshold_equal_recall" in rows[m] for m in ("msp", "real")):
-        return {m: rows[m]["threshold_equal_recall"] for m in ("msp", "real")}
-    return None
+def scan_thresholds(scores: dict[str, np.ndarray], novel: np.ndarray,
+                    recall: float = FIG5_TPR) -> dict[str, float]:
+    """λ_th of each score that flags (score >= λ_th, Eq. 10) at least ``recall`` of the
+    ``novel`` points: its k-th highest score among them, k = ceil(recall x their number)
+    (tied scores flag together, so a saturated score may flag more)."""
+    if not novel.any():
+        raise ValueError("the scan holds no novel point: no recall to set")
+    k = max(1, math.ceil(recall * int(novel.sum())))
+    return {m: float(np.sort(s[novel])[::-1][k - 1]) for m, s in scores.items()}
 
 
-def figure_thresholds(rows: dict[str, dict]) -> tuple[dict[str, float], str]:
-    """λ_th of MSP and REAL for a comparison figure from their Tab. 1 rows, and the rule that
-    picked them: :data:`FIG5_TPR` val recall, or best val F1 for rows written before they
-    held the equal-recall λ_th."""
-    thresholds = equal_recall_thresholds(rows)
-    if thresholds is not None:
-        return thresholds, _FIG5_RULE
-    return {m: rows[m]["threshold"] for m in ("msp", "real")}, "best val F1"
+def typical_scan(m_c, m_o, data: LidarDataset, split: Split, device: str = "cpu") -> int:
+    """Index of the scan Fig. 5 shows: the one whose AUROC of MSP (of M_c) and of REAL (of
+    M_o) are together nearest to their AUROC over the whole split (the sum of both
+    distances), among the scans with at least the median number of novel points of those
+    that hold any, so the object is large enough to see.
+
+    Both scores count alike, so the rule favours neither, and the figure shows what Tab. 1
+    says rather than one method's best or worst scan. (The scan with most novel points
+    holds the nearest, largest object, where MSP does best: on the KITTI world's shipped
+    models its AUROC there is 80.9 against 55.4 over the split.)"""
+    per_scan, pooled = [], {"msp": [], "real": []}
+    for i in range(len(data)):
+        scan = data[i]
+        gt = model_labels(scan, split, "eval")
+        scored = gt != IGNORE
+        novel = gt[scored] == UNKNOWN
+        if not novel.any():
+            continue
+        row = {"i": i, "novel": int(novel.sum())}
+        for model, method in ((m_c, "msp"), (m_o, "real")):
+            score = predict_scan(model, scan, method, split.num_old, device)["score"][scored]
+            row[method] = open_set_metrics(novel, score)["auroc"]
+            pooled[method].append((novel, score))
+        per_scan.append(row)
+    if not per_scan:
+        raise ValueError(f"no scan of {data.root} holds a novel point: nothing to show")
+    split_auroc = {m: open_set_metrics(np.concatenate([n for n, _ in v]),
+                                       np.concatenate([s for _, s in v]))["auroc"]
+                   for m, v in pooled.items()}
+    least = np.median([r["novel"] for r in per_scan])
+    large = [r for r in per_scan if r["novel"] >= least]
+    best = min(large, key=lambda r: sum(abs(r[m] - split_auroc[m]) for m in split_auroc))
+    return best["i"]
 
 
-def render_comparison(m_c, m_o, val: LidarDataset, test: LidarDataset, split: Split, path: Path,
-                      device: str = "cpu", rows: dict[str, dict] | None = None) -> Path:
-    """GT | closed-set | MSP open-set | REAL open-set on the test scan with most novel points,
-    both open-set panels at the λ_th of :data:`FIG5_TPR` val recall: from the Tab. 1 ``rows``
-    where they hold it, else picked on ``val`` here."""
-    scan = test[most_novel_scan(test, split)]
-    thresholds = equal_recall_thresholds(rows) or {
-        m: pick_model_threshold(model, val, split, device, rule="tpr", method=m, tpr=FIG5_TPR)
-        for m, model in (("msp", m_c), ("real", m_o))}
-    return save_png(comparison_figure(m_c, m_o, scan, split, thresholds, device,
-                                      rule=_FIG5_RULE), path)
+def render_comparison(m_c, m_o, scan, split: Split, path: Path, device: str = "cpu") -> Path:
+    """:func:`comparison_figure` of ``scan`` (:func:`typical_scan` picks the test scan) at
+    :data:`FIG5_TPR` recall on it."""
+    return save_png(comparison_figure(m_c, m_o, scan, split, device=device), path)
 
 
-def render_score_ranks(m_c, m_o, test: LidarDataset, split: Split, path: Path,
-                       device: str = "cpu") -> Path:
-    """:func:`score_rank_figure` of the scan :func:`render_comparison` shows."""
-    scan = test[most_novel_scan(test, split)]
+def render_score_ranks(m_c, m_o, scan, split: Split, path: Path, device: str = "cpu") -> Path:
+    """:func:`score_rank_figure` of ``scan``, the one :func:`render_comparison` shows."""
     return save_png(score_rank_figure(m_c, m_o, scan, split, device), path)
 
 
@@ -117,28 +131,27 @@ def score_rank_figure(m_c, m_o, scan, split: Split, device: str = "cpu"):
     return panels(images, titles, callouts=callouts, legend=legend)
 
 
-def comparison_figure(m_c, m_o, scan, split: Split, thresholds: dict[str, float],
-                      device: str = "cpu", rule: str = ""):
-    """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) of one scan, at the λ_th
-    ``thresholds["msp"]`` / ``thresholds["real"]``; ``rule`` says in the titles how they
-    were picked."""
+def comparison_figure(m_c, m_o, scan, split: Split, recall: float = FIG5_TPR,
+                      device: str = "cpu"):
+    """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) of one scan, each open-set
+    panel at the λ_th that flags ``recall`` of the scan's novel points (:func:`scan_thresholds`),
+    so what differs is what else each method flags."""
     gt = model_labels(scan, split, "eval")
     msp = predict_scan(m_c, scan, "msp", split.num_old, device)
     real = predict_scan(m_o, scan, "real", split.num_old, device)
-    th_msp, th_real = thresholds["msp"], thresholds["real"]
-    open_msp = predict_open(msp["pred"], msp["score"], th_msp)
-    open_real = predict_open(real["pred"], real["score"], th_real)
     novel, old = gt == UNKNOWN, (gt != UNKNOWN) & (gt != IGNORE)
+    th = scan_thresholds({"msp": msp["score"], "real": real["score"]}, novel, recall)
+    open_msp = predict_open(msp["pred"], msp["score"], th["msp"])
+    open_real = predict_open(real["pred"], real["score"], th["real"])
 
     def flags(pred: np.ndarray) -> str:  # what the panel shows, in numbers
-        return (f"flags {np.mean(pred[novel] == UNKNOWN):.0%} of the novel points, "
-                f"{np.mean(pred[old] == UNKNOWN):.0%} of the others")
+        return (f"flags {np.mean(pred[novel] == UNKNOWN):.0%} of the novel points "
+                f"and {np.mean(pred[old] == UNKNOWN):.0%} of the others")
 
-    how = f", {rule}" if rule else ""
     labels = [gt, msp["pred"], open_msp, open_real]
     titles = ["ground truth (novel = unknown, pink)", "closed-set M_c",
-              f"MSP open-set (λ_th={th_msp:.2f}{how})\n{flags(open_msp)}",
-              f"REAL open-set M_o (λ_th={th_real:.2f}{how})\n{flags(open_real)}"]
+              f"MSP open-set (λ_th={th['msp']:.3g})\n{flags(open_msp)}",
+              f"REAL open-set M_o (λ_th={th['real']:.3g})\n{flags(open_real)}"]
     # the same box on every panel: where the novel object is, whatever each one colours it
     cam = focus_camera(scan.xyz, novel)
     callouts = object_callouts(scan.xyz, novel_objects(scan, split), cam, 960, 600)

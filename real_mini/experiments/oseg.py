@@ -31,7 +31,11 @@ from real_mini.evaluation.evaluate import (
     table1_markdown,
 )
 from real_mini.evaluation.scores import SCORES, names_for
-from real_mini.experiments.comparison import render_comparison, render_score_ranks
+from real_mini.experiments.comparison import (
+    render_comparison,
+    render_score_ranks,
+    typical_scan,
+)
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import pr_roc_curves, score_histograms, sweep_plot
@@ -306,10 +310,10 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
         recipe = {p: v for p, pts in points.items() for v, rows in pts
                   if rows[0] == result["variants"]["real"]}
         written.append(save_png(sweep_plot(points, recipe), figs / f"fig6_sweeps_{world}.png"))
-    written.append(render_comparison(m_c, m_o, open_dataset(result["data"], "val"), test, split,
-                                     figs / f"fig5_open_vs_closed_{world}.png", device,
-                                     result["table1"]))
-    written.append(render_score_ranks(m_c, m_o, test, split,
+    scan = test[typical_scan(m_c, m_o, test, split, device)]
+    written.append(render_comparison(m_c, m_o, scan, split,
+                                     figs / f"fig5_open_vs_closed_{world}.png", device))
+    written.append(render_score_ranks(m_c, m_o, scan, split,
                                       figs / f"fig5_score_ranks_{world}.png", device))
     return written
 

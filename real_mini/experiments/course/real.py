@@ -58,17 +58,13 @@ def real_split_sizes() -> dict[str, int] | None:
     return {name: len(open_dataset(root, name)) for name in ("train", "val")}
 
 
-def open_vs_closed_figure(m_c: RealNet, m_o: RealNet, scan: Scan, rows: dict[str, dict]):
+def open_vs_closed_figure(m_c: RealNet, m_o: RealNet, scan: Scan):
     """Ground truth | M_c | MSP open-set | REAL open-set (Eq. 10) on one scan of the KITTI
-    split, at the λ_th of the Tab. 1 ``rows`` of MSP and REAL: Fig. 5's equal val recall where
-    the rows hold it, else their best val F1 (the titles say which)."""
-    from real_mini.experiments.comparison import (  # heavy imports stay lazy
-        comparison_figure,
-        figure_thresholds,
-    )
+    split, each open-set panel at the λ_th that flags half of the scan's novel points (Fig. 5's
+    rule, :func:`~real_mini.experiments.comparison.comparison_figure`)."""
+    from real_mini.experiments.comparison import comparison_figure  # heavy imports stay lazy
 
-    thresholds, rule = figure_thresholds(rows)
-    return comparison_figure(m_c, m_o, scan, get_split("kitti"), thresholds, rule=rule)
+    return comparison_figure(m_c, m_o, scan, get_split("kitti"))
 
 
 def real_model_card(path: str | Path):
