@@ -263,7 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lambda-cal", dest="lambda_cal", type=float)
     t.add_argument("--lambda-syn", dest="lambda_syn", type=float)
     t.add_argument("--p-syn", dest="p_syn", type=float)
-    t.add_argument("--synthesis", choices=("plain", "ground", "insert", "none"))
+    t.add_argument("--synthesis", choices=("plain", "ground", "none"))
     t.add_argument("--lovasz", type=float,
                    help="weight of a Lovász-softmax term added to the stage's loss (default 0; "
                    "the full protocol uses 1 in every stage)")

@@ -65,7 +65,7 @@ from real_mini.training.distributed import distributed_setup
 from real_mini.training.incremental import freeze_for_feature_extraction, lwf_loss
 from real_mini.training.losses import class_weights, closed_loss, oseg_loss
 from real_mini.training.stages import Stage, stage_of
-from real_mini.training.synthesis import GROUND, synthesize_unknowns
+from real_mini.training.synthesis import synthesize_unknowns
 from real_mini.training.teacher import given_labels, teacher_labels
 
 __all__ = ["Incremental", "Runtime", "Synthesis", "TrainConfig", "train", "train_closed",
@@ -143,7 +143,6 @@ def make_sample(
         res = synthesize_unknowns(
             points, labels, scan.instance, split.model_ids(split.k_syn), rng,
             p_syn=cfg.syn.p_syn, min_points=cfg.syn.min_points, mode=cfg.syn.mode,
-            ground_classes=split.model_ids([c for c in GROUND if c in split.old]),
         )
         points, labels, syn = res.points, res.labels, res.mask
     if cfg.augment:

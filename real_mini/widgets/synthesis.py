@@ -26,13 +26,7 @@ from real_mini.data.taxonomy import Split
 from real_mini.rendering.camera import Camera
 from real_mini.rendering.renderer import render_points
 from real_mini.rendering.views import prediction_colors, prediction_legend
-from real_mini.training.synthesis import (
-    GROW,
-    RESIZE_MODES,
-    SHRINK,
-    Synthesis,
-    synthesize_unknowns,
-)
+from real_mini.training.synthesis import GROW, MODES, SHRINK, Synthesis, synthesize_unknowns
 from real_mini.widgets.live import LiveView, fallback_note, png_bytes, swatches_html
 
 #: the trainer's ``min_points``: smaller objects are never resized
@@ -62,7 +56,7 @@ class SynthesisView(LiveView):
                                          description="shrink", continuous_update=False)
         self.grow = w.FloatRangeSlider(value=GROW, min=1.0, max=4.0, step=0.1,
                                        description="grow", continuous_update=False)
-        self.mode = w.ToggleButtons(options=list(RESIZE_MODES), value="plain", description="resize")
+        self.mode = w.ToggleButtons(options=list(MODES), value="plain", description="resize")
         self.seed = w.IntSlider(value=0, min=0, max=99, description="seed",
                                 continuous_update=False)
         self.azimuth = w.FloatSlider(value=self._sensor_side(0), min=-180, max=180, step=5,
