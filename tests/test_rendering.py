@@ -305,6 +305,29 @@ def test_backend_selection(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 # ------------------------------------------------------------------ figures
+def test_data_palettes_tell_near_twin_classes_apart() -> None:
+    """Data-view figures (labels, legends) keep each data set's palette, but no two classes
+    share a colour: SemanticKITTI paints traffic-sign in person's red, nuScenes trailer in
+    car's orange."""
+    from itertools import combinations
+
+    from real_mini.data.taxonomy import NUSCENES
+    from real_mini.rendering.colors import TWIN_DIST, distinct_palette
+
+    for tax, keep, twin, of in ((SEMANTIC_KITTI, "car", "traffic-sign", "person"),
+                                (NUSCENES, "car", "trailer", "car")):
+        raw, pal = tax.palette_array(), distinct_palette(tax.palette_array())
+        k = tax.train_id
+        assert np.linalg.norm(raw[k(twin)].astype(float) - raw[k(of)]) < TWIN_DIST
+        assert tuple(pal[k(keep)]) == tuple(raw[k(keep)])  # the first of a pair keeps its own
+        assert all(np.linalg.norm(pal[i].astype(float) - pal[j]) >= TWIN_DIST
+                   for i, j in combinations(range(1, len(pal)), 2))
+    scan = Scan(np.zeros((2, 4), np.float32), np.array([80, 81]))  # raw pole, traffic-sign
+    rgb, _ = scan_colors(scan, SEMANTIC_KITTI)
+    assert tuple(rgb[1]) == tuple(distinct_palette(SEMANTIC_KITTI.palette_array())[
+        SEMANTIC_KITTI.train_id("traffic-sign")])
+
+
 def test_panels_and_atomic_save(tmp_path) -> None:
     xyz, rgb = _scene()
     img = render_points(xyz, rgb, CAM, W, H, backend_name="fallback")

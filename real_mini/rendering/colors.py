@@ -5,7 +5,8 @@ Every function returns a (N, 3) uint8 array, which both renderers take as is.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -15,6 +16,44 @@ from real_mini.data.taxonomy import UNKNOWN_RGB
 IGNORE_RGB = (180, 180, 180)
 #: what non-highlighted points are blended toward by ``highlight(dim=...)``.
 DIM_RGB = (225, 225, 225)
+#: colours for a class whose palette colour nearly repeats an earlier class's (the nuScenes
+#: devkit paints car, trailer, truck, bus and construction vehicle in five oranges)
+DISTINCT_RGB = ((0, 128, 128), (148, 0, 211), (255, 215, 0), (139, 69, 19), (128, 128, 0),
+                (0, 90, 255), (128, 0, 0), (70, 70, 70))
+#: RGB distance below which two class colours count as the same colour in a figure; the
+#: figures blend known classes halfway to grey, which halves every distance (at 40, a muted
+#: bicycle and a muted truck ended 22 apart, the same khaki to the eye; at 50 the KITTI
+#: traffic-sign took a violet next to truck's purple)
+TWIN_DIST = 60.0
+
+
+def place_colors(palette: np.ndarray, order: Sequence[int], options: Callable[[int], list],
+                 refuse: Callable[[np.ndarray], bool] = lambda c: False,
+                 name: Callable[[int], str] = str) -> np.ndarray:
+    """A copy of ``palette`` where each class of ``order`` in turn takes the first of its
+    ``options`` (then of :data:`DISTINCT_RGB`) at least :data:`TWIN_DIST` from every colour
+    placed before it and not ``refuse``-d; the classes not in ``order`` keep theirs."""
+    pal = np.array(palette, copy=True)
+    placed: list[np.ndarray] = []
+    for i in order:
+        choices = [np.asarray(c, np.int64) for c in (*options(i), *DISTINCT_RGB)]
+        free = [c for c in choices
+                if all(np.linalg.norm(c - q) >= TWIN_DIST for q in placed) and not refuse(c)]
+        if not free:  # a taxonomy with more classes than free colours: say so, go on
+            warnings.warn(f"no free colour left for class {name(i)!r}; it repeats a nearby "
+                          "one", stacklevel=2)
+        pal[i] = (free or choices)[0]
+        placed.append(pal[i].astype(np.int64))
+    return pal
+
+
+def distinct_palette(palette: np.ndarray) -> np.ndarray:
+    """A data set's (K + 1, 3) palette (row 0 unlabelled) with near-twin class colours
+    told apart: each class within :data:`TWIN_DIST` of a class before it takes the first
+    free colour of :data:`DISTINCT_RGB` (SemanticKITTI's traffic-sign is person's red,
+    nuScenes' trailer is car's orange)."""
+    pal = np.asarray(palette)
+    return place_colors(pal, range(1, len(pal)), lambda i: [pal[i]])
 
 
 def label_colors(

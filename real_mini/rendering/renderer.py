@@ -43,7 +43,7 @@ from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import Taxonomy
 from real_mini.errors import ConfigError, RenderError
 from real_mini.rendering.camera import Camera
-from real_mini.rendering.colors import IGNORE_RGB, label_colors, score_colors
+from real_mini.rendering.colors import IGNORE_RGB, distinct_palette, label_colors, score_colors
 from real_mini.rendering.server import server
 
 ENV_VAR = "REAL_MINI_RENDERER"
@@ -222,8 +222,9 @@ def scan_colors(
     """Per-point colours of a scan and, for scalar colourings, its colour bar.
 
     The colour bar is a dict (cmap, vmin, vmax, label) for :func:`panels`.
-    Labels go raw id -> training id (``taxonomy.lut()``) -> palette; raw ids
-    outside the learning map are grey.
+    Labels go raw id -> training id (``taxonomy.lut()``) -> the data set's palette with
+    near-twin colours told apart (:func:`~real_mini.rendering.colors.distinct_palette`);
+    raw ids outside the learning map are grey.
     """
     if color_by not in COLOR_BY:
         raise ConfigError(
@@ -242,7 +243,7 @@ def scan_colors(
         tid = np.full(len(raw), -1, dtype=np.int64)
         inside = raw < len(lut)
         tid[inside] = lut[raw[inside]]
-        return label_colors(tid, taxonomy.palette_array(), IGNORE_RGB), None
+        return label_colors(tid, distinct_palette(taxonomy.palette_array()), IGNORE_RGB), None
     xyz = scan.xyz.astype(np.float64)
     if color_by == "remission":
         v = scan.remission.astype(np.float64)

@@ -5,14 +5,19 @@ from __future__ import annotations
 
 import colorsys
 import math
-import warnings
 
 import numpy as np
 
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, UNKNOWN_RGB, Split, Taxonomy
 from real_mini.rendering.camera import Camera
-from real_mini.rendering.colors import IGNORE_RGB, highlight, label_colors
+from real_mini.rendering.colors import (
+    IGNORE_RGB,
+    distinct_palette,
+    highlight,
+    label_colors,
+    place_colors,
+)
 from real_mini.rendering.figures import legend_for, panels
 from real_mini.rendering.renderer import render_points
 
@@ -27,15 +32,6 @@ LOOKALIKE_DIST = 112.0
 #: pink parking (255, 150, 255; 169 from the pink in RGB, 28 degrees of hue) read as
 #: "flagged unknown" next to it
 LOOKALIKE_HUE = 30.0
-#: colours for a class whose palette colour nearly repeats an earlier class's (the nuScenes
-#: devkit paints car, trailer, truck, bus and construction vehicle in five oranges)
-DISTINCT_RGB = ((0, 128, 128), (148, 0, 211), (255, 215, 0), (139, 69, 19), (128, 128, 0),
-                (0, 90, 255), (128, 0, 0), (70, 70, 70))
-#: RGB distance below which two class colours count as the same colour in a figure; the
-#: figures blend known classes halfway to grey, which halves every distance (at 40, a muted
-#: bicycle and a muted truck ended 22 apart, the same khaki to the eye; at 50 the KITTI
-#: traffic-sign took a violet next to truck's purple)
-TWIN_DIST = 60.0
 
 
 def near_pink(rgb: np.ndarray) -> np.ndarray:
@@ -76,7 +72,6 @@ def figure_palette(split: Split) -> np.ndarray:
     look-alikes last.
     """
     own = split.model_palette()
-    pal = own.copy()
     pink = pink_lookalike(own)
     ids = [i for i in range(len(own)) if i != UNKNOWN]
     near = near_pink(own)
@@ -85,19 +80,12 @@ def figure_palette(split: Split) -> np.ndarray:
     order = [i for i in ids if not pink[i]] + sorted(
         (i for i in ids if pink[i]),
         key=lambda i: (split.model_classes[i] != "road", not near[i]))
-    placed: list[np.ndarray] = []
-    for i in order:
-        wanted = [own[i]] if not pink[i] else list(LOOKALIKE_RGB)
-        options = [np.asarray(c, np.int64) for c in (*wanted, *DISTINCT_RGB)]
-        free = [c for c in options
-                if all(np.linalg.norm(c - q) >= TWIN_DIST for q in placed)
-                and not pink_lookalike(c)[0]]
-        if not free:  # a taxonomy with more classes than free colours: say so, go on
-            warnings.warn(f"figure_palette: no free colour left for class "
-                          f"{split.model_classes[i]!r}; it repeats a nearby one", stacklevel=2)
-        pal[i] = (free or options)[0]
-        placed.append(pal[i].astype(np.int64))
-    return pal
+
+    def options(i: int) -> list:
+        return [own[i]] if not pink[i] else list(LOOKALIKE_RGB)
+
+    return place_colors(own, order, options, refuse=lambda c: bool(pink_lookalike(c)[0]),
+                        name=lambda i: split.model_classes[i])
 
 
 def prediction_colors(labels: np.ndarray, split: Split, dim: float = 0.5) -> np.ndarray:
@@ -180,4 +168,5 @@ def class_legend(taxonomy: Taxonomy, scans: list[Scan]) -> list:
     """Legend entries (name, rgb) of the training classes present in ``scans``."""
     ids = np.unique(np.concatenate([taxonomy.lut()[s.semantic] for s in scans]))
     ids = [int(i) for i in ids if i > 0]
-    return legend_for([taxonomy.class_names[i - 1] for i in ids], taxonomy.palette_array()[ids])
+    palette = distinct_palette(taxonomy.palette_array())
+    return legend_for([taxonomy.class_names[i - 1] for i in ids], palette[ids])
