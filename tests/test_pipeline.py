@@ -341,6 +341,9 @@ def test_sweep_points_spread_over_seeds_in_the_table_and_figure():
               "table1": {m: row(5.0) for m in ("closed", "msp", "maxlogit", "real")}}
     md = oseg_markdown(result)
     assert "test AUPR, 2 seeds | test AUROC, seeds |" in md
+    # REAL's own row of Tab. 1, over its seeds
+    assert "REAL over training seeds 0, 1 (" in md
+    assert "AUPR 11.0 (10.0-12.0), AUROC 61.0 (60.0-62.0), FPR95 11.0 (10.0-12.0)" in md
     assert "| lambda_cal | 0.5 | 30.0 | 80.0 | 30.0 | 30.0 | 80.0 | 30.0 | 32.0 (30.0-34.0) | " \
            "82.0 (80.0-84.0) |" in md
     points = {"lambda_cal": [(float(k.split("=")[1]), [v, *seeds[k].values()])
@@ -355,7 +358,7 @@ def test_sweep_points_spread_over_seeds_in_the_table_and_figure():
     assert [t.get_text() for t in marked.axes[0].get_xticklabels()] == ["0.1\n(recipe)", "0.5"]
     assert len(marked.axes[0].get_lines()) == len(lines) + 1  # and a line through it
     del result["variant_seeds"]  # results of one seed: no spread columns, one point each
-    assert "seeds" not in oseg_markdown(result)
+    assert "seed" not in oseg_markdown(result)
     one = sweep_plot({"lambda_cal": [(0.5, [row(30.0)])]})
     assert "one seed per point" in one.texts[0].get_text() and not one.axes[0].containers
 
@@ -413,13 +416,13 @@ def recorder(tmp_path):
     return record
 
 
-def test_a_protocol_with_sweep_seeds_trains_the_recipe_again(tiny_world, tmp_path, monkeypatch,
+def test_a_protocol_with_recipe_seeds_trains_the_recipe_again(tiny_world, tmp_path, monkeypatch,
                                                              recorder):
     from real_mini.experiments import oseg
 
     seen, record = recorder.seen, recorder
     proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, ablations=False,
-                          sweeps={"lambda_cal": [0.5]}, sweep_seeds=(1, 2))
+                          sweeps={"lambda_cal": [0.5]}, recipe_seeds=(1, 2))
     monkeypatch.setitem(oseg.PROTOCOLS, "probe", proto)
     monkeypatch.setattr(oseg, "train_or_reuse", record)
     monkeypatch.setattr(oseg, "open_dataset", stop)
@@ -431,6 +434,24 @@ def test_a_protocol_with_sweep_seeds_trains_the_recipe_again(tiny_world, tmp_pat
     assert opens["open-real-seed2"].seed == 2 and opens["open-real"].seed == proto.seed
     assert opens["open-real-seed1"].updated(seed=proto.seed, out=opens["open-real"].out) \
         == opens["open-real"]  # only the seed differs
+
+
+def test_recipe_seeds_train_without_sweeps_too(tiny_world, tmp_path, monkeypatch, recorder):
+    """A world without sweeps (the nuScenes world, the real scans) still seeds the recipe:
+    REAL's spread beside Tab. 1."""
+    from real_mini.experiments import oseg
+
+    proto = oseg.Protocol({"train": 3, "val": 2, "test": 2}, 1, 1, 1, ablations=False,
+                          recipe_seeds=(3,))
+    monkeypatch.setattr(oseg, "train_or_reuse", recorder)
+    monkeypatch.setattr(oseg, "open_dataset", stop)
+    with pytest.raises(Stop):
+        oseg.run_oseg("kitti", tmp_path, data=str(tiny_world), protocol=proto,
+                      log=lambda *a: 0)
+    opens = sorted(Path(c.out).name for c in recorder.seen if c.stage == "open")
+    assert opens == ["open-real", "open-real-seed3"]
+    # the full protocol keeps the nuScenes world's results of one seed
+    assert oseg.PROTOCOLS["full"].for_world("nuscenes").recipe_seeds == ()
 
 
 def test_a_protocol_trains_each_world_with_its_own_epochs(tiny_world, tmp_path, monkeypatch,

@@ -104,31 +104,31 @@ def test_scan_thresholds_flag_the_recall_asked_even_with_tied_scores():
         scan_thresholds(scores, np.zeros(8, dtype=bool))
 
 
-def test_typical_scan_is_nearest_both_split_aurocs_among_large_objects(monkeypatch):
+def test_typical_scan_is_nearest_both_split_aurocs_among_large_objects():
     """Fig. 5's scan: neither method's best scan, but the one most like the whole split."""
-    from types import SimpleNamespace
-
-    import real_mini.experiments.comparison as comparison
-    from real_mini.data.taxonomy import UNKNOWN, get_split
+    from real_mini.data.taxonomy import UNKNOWN
+    from real_mini.evaluation.evaluate import Collected
+    from real_mini.experiments.comparison import typical_scan_of
 
     rng = np.random.default_rng(0)
-    n = 400
+    sizes = [400, 400, 300, 400, 200, 400]  # labelled points per scan
     # per scan: novel points, and how far each score lifts them over the rest (AUROC)
-    scans = [SimpleNamespace(novel=k, lift={"msp": a, "real": b})
-             for k, a, b in [(0, 0, 0), (200, 3.0, 3.0),  # no novel point / MSP's best
-                             (120, 0.0, 0.5), (100, 0.3, 2.0), (5, 0.3, 2.0), (5, 0.3, 2.0)]]
-    monkeypatch.setattr(comparison, "model_labels", lambda scan, split, view: np.where(
-        np.arange(n) < scan.novel, UNKNOWN, 1))
-
-    def fake_predict(model, scan, method, num_old, device):
-        novel = np.arange(n) < scan.novel
-        return {"score": rng.normal(size=n) + novel * scan.lift[method]}
-
-    monkeypatch.setattr(comparison, "predict_scan", fake_predict)
-    data = type("D", (), {"root": "fake", "__len__": lambda self: len(scans),
-                          "__getitem__": lambda self, i: scans[i]})()
+    kinds = [(0, 0, 0), (200, 3.0, 3.0),  # no novel point / MSP's best
+             (120, 0.0, 0.5), (100, 0.3, 2.0), (5, 0.3, 2.0), (5, 0.3, 2.0)]
+    target, score = [], {"msp": [], "real": []}
+    for n, (k, a, b) in zip(sizes, kinds, strict=True):
+        novel = np.arange(n) < k
+        target.append(np.where(novel, UNKNOWN, 1))
+        for method, lift in (("msp", a), ("real", b)):
+            score[method].append(rng.normal(size=n) + novel * lift)
+    target = np.concatenate(target)
+    msp, real = (Collected(target, np.ones_like(target), np.concatenate(score[m]),
+                           np.array(sizes)) for m in ("msp", "real"))
+    assert [len(c.target) for c in msp.per_scan()] == sizes
     # scan 3 is like the split on both scores; scans 4 and 5 too, but their objects are small
-    assert comparison.typical_scan(None, None, data, get_split("kitti")) == 3
+    assert typical_scan_of(msp, real) == 3
+    with pytest.raises(ValueError, match="scan boundaries"):
+        Collected(target, target, target).per_scan()
 
 
 def test_top_ranked_takes_the_k_highest_scored_points_only():

@@ -82,6 +82,17 @@ class Collected:
     target: np.ndarray  # model ids in the eval view: novel -> UNKNOWN, void -> IGNORE
     pred: np.ndarray  # closed-set prediction
     score: np.ndarray  # unknown score
+    # labelled points of each scan, in the data set's order (None: one pool of points)
+    scan_sizes: np.ndarray | None = None
+
+    def per_scan(self) -> list[Collected]:
+        """One :class:`Collected` per scan (the arrays split at :attr:`scan_sizes`)."""
+        if self.scan_sizes is None:
+            raise ValueError("these points were collected without their scan boundaries")
+        cuts = np.cumsum(self.scan_sizes)[:-1]
+        return [Collected(t, p, s) for t, p, s in zip(np.split(self.target, cuts),
+                                                     np.split(self.pred, cuts),
+                                                     np.split(self.score, cuts), strict=True)]
 
 
 def collect(
@@ -110,7 +121,8 @@ def collect_methods(
         for m in methods:
             scores[m].append(score[m][keep])
     target, pred = np.concatenate(targets), np.concatenate(preds)
-    return {m: Collected(target, pred, np.concatenate(scores[m])) for m in methods}
+    sizes = np.array([len(t) for t in targets])
+    return {m: Collected(target, pred, np.concatenate(scores[m]), sizes) for m in methods}
 
 
 def pick_model_threshold(model: RealNet, val: LidarDataset, split: Split, device: str = "cpu",

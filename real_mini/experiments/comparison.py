@@ -11,7 +11,7 @@ import numpy as np
 
 from real_mini.data.dataset import LidarDataset, model_labels, novel_objects
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
-from real_mini.evaluation.evaluate import predict_open, predict_scan
+from real_mini.evaluation.evaluate import Collected, collect_methods, predict_open, predict_scan
 from real_mini.evaluation.metrics import open_set_metrics
 from real_mini.rendering.figures import panels, save_png
 from real_mini.rendering.renderer import render_points
@@ -41,31 +41,37 @@ def scan_thresholds(scores: dict[str, np.ndarray], novel: np.ndarray,
 
 
 def typical_scan(m_c, m_o, data: LidarDataset, split: Split, device: str = "cpu") -> int:
+    """Index of the scan Fig. 5 shows (:func:`typical_scan_of`), scoring ``data`` with MSP
+    of M_c and REAL of M_o."""
+    msp = collect_methods(m_c, data, split, ["msp"], device, desc="typical scan, MSP")["msp"]
+    real = collect_methods(m_o, data, split, ["real"], device, desc="typical scan, REAL")["real"]
+    return typical_scan_of(msp, real)
+
+
+def typical_scan_of(msp: Collected, real: Collected) -> int:
     """Index of the scan Fig. 5 shows: the one whose AUROC of MSP (of M_c) and of REAL (of
-    M_o) are together nearest to their AUROC over the whole split (the sum of both
+    M_o) are together nearest to their AUROC over all the scans (the sum of both
     distances), among the scans with at least the median number of novel points of those
-    that hold any, so the object is large enough to see.
+    that hold any, so the object is large enough to see. ``msp`` and ``real`` are the
+    collected scores of the same scans, with their boundaries.
 
     Both scores count alike, so the rule favours neither, and the figure shows what Tab. 1
     says rather than one method's best or worst scan. (The scan with most novel points
     holds the nearest, largest object, where MSP does best: on the KITTI world's shipped
     models its AUROC there is 80.9 against 55.4 over the split.)"""
+    scans = {"msp": msp.per_scan(), "real": real.per_scan()}
     per_scan, pooled = [], {"msp": [], "real": []}
-    for i in range(len(data)):
-        scan = data[i]
-        gt = model_labels(scan, split, "eval")
-        scored = gt != IGNORE
-        novel = gt[scored] == UNKNOWN
+    for i, (a, b) in enumerate(zip(scans["msp"], scans["real"], strict=True)):
+        novel = a.target == UNKNOWN
         if not novel.any():
             continue
         row = {"i": i, "novel": int(novel.sum())}
-        for model, method in ((m_c, "msp"), (m_o, "real")):
-            score = predict_scan(model, scan, method, split.num_old, device)["score"][scored]
-            row[method] = open_set_metrics(novel, score)["auroc"]
-            pooled[method].append((novel, score))
+        for method, c in (("msp", a), ("real", b)):
+            row[method] = open_set_metrics(novel, c.score)["auroc"]
+            pooled[method].append((novel, c.score))
         per_scan.append(row)
     if not per_scan:
-        raise ValueError(f"no scan of {data.root} holds a novel point: nothing to show")
+        raise ValueError("no scan holds a novel point: nothing to show")
     split_auroc = {m: open_set_metrics(np.concatenate([n for n, _ in v]),
                                        np.concatenate([s for _, s in v]))["auroc"]
                    for m, v in pooled.items()}

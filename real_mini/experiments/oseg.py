@@ -34,7 +34,7 @@ from real_mini.evaluation.scores import SCORES, names_for
 from real_mini.experiments.comparison import (
     render_comparison,
     render_score_ranks,
-    typical_scan,
+    typical_scan_of,
 )
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
@@ -53,8 +53,9 @@ class Protocol:
     upper_epochs: int
     sweeps: dict[str, list[float]] = field(default_factory=dict)  # Fig. 6: KITTI world only
     ablations: bool = True
-    # further training seeds of the recipe's M_o, Fig. 6's noise level (the first is ``seed``)
-    sweep_seeds: tuple[int, ...] = ()
+    # further training seeds of the recipe's M_o (the first is ``seed``): REAL's seed spread
+    # beside Tab. 1, and Fig. 6's noise level where the world has sweeps
+    recipe_seeds: tuple[int, ...] = ()
     il_epochs: int = 4
     # epochs of each step of the one-class-per-step chains, Tab. 5 and the open-world loop
     # (each step from the last one's model); None: il_epochs. At 3 the quick nuScenes
@@ -114,10 +115,11 @@ PROTOCOLS = {
     # scans and steps for M_c", "IL schedule", "Lovász in the fine-tuning stages"); the
     # train scans do not depend on the val / test counts, so the trained models do not either
     "full": Protocol({"train": 480, "val": 40, "test": 48}, 16, 4, 16, sweeps=SWEEPS,
-                     sweep_seeds=(1, 2), il_epochs=2, lovasz=1.0,
+                     recipe_seeds=(1, 2), il_epochs=2, lovasz=1.0,
                      recipe={"kitti": {"lambda_syn": 3.0, "lambda_cal": 0.01,
                                        "synthesis": "ground"},
-                             "nuscenes": {"synthesis": "ground", "p_syn": 0.8}}),
+                             "nuscenes": {"synthesis": "ground", "p_syn": 0.8}},
+                     per_world={"nuscenes": {"recipe_seeds": ()}}),
 }
 
 
@@ -216,12 +218,12 @@ def run_oseg(
                 **kw)
         open_ckpts[name] = train_or_reuse(c, force)
     timings["train open"] = time.time() - t0
-    # Fig. 6's noise level: the recipe's M_o again with further seeds (every sweep point
-    # would cost 2 x 8 more M_o runs; docs/decisions.md, "Fig. 6's seed spread")
+    # REAL's seed noise: the recipe's M_o again with further seeds (seeding every sweep
+    # point would cost 2 x 8 more M_o runs; docs/decisions.md, "Fig. 6's seed spread")
     t0 = time.time()
     seeded = {s: train_or_reuse(cfg(f"open-real-seed{s}", "open", proto.open_epochs,
                                     init=str(closed), **{**centre, "seed": s}), force)
-              for s in (proto.sweep_seeds if sweeps else ())}
+              for s in proto.recipe_seeds}
     if seeded:
         timings["train open, further seeds"] = time.time() - t0
 
@@ -259,7 +261,7 @@ def run_oseg(
     if seeded:
         timings["evaluate, further seeds"] = time.time() - t0
 
-    result = {"world": world, "mode": mode, "data": str(root), "table1": rows,
+    result = {"world": world, "mode": mode, "data": str(root), "seed": proto.seed, "table1": rows,
               "per_class": per_class_report(collected, split),
               "checkpoints": {"closed": str(closed), **({"upper": str(upper)} if upper else {}),
                               **{f"open-{k}": str(v) for k, v in open_ckpts.items()}},
@@ -310,7 +312,7 @@ def oseg_figures(result: dict, figs: Path, device: str = "cpu",
         recipe = {p: v for p, pts in points.items() for v, rows in pts
                   if rows[0] == result["variants"]["real"]}
         written.append(save_png(sweep_plot(points, recipe), figs / f"fig6_sweeps_{world}.png"))
-    scan = test[typical_scan(m_c, m_o, test, split, device)]
+    scan = test[typical_scan_of(collected["msp"], collected["real"])]
     written.append(render_comparison(m_c, m_o, scan, split,
                                      figs / f"fig5_open_vs_closed_{world}.png", device))
     written.append(render_score_ranks(m_c, m_o, scan, split,
@@ -331,13 +333,23 @@ def _metric_cells(r: dict) -> str:
 
 
 def seed_rows(result: dict, variant: str) -> list[dict]:
-    """A variant's rows: the protocol's seed, then its further sweep seeds (none in results
-    written before ``Protocol.sweep_seeds``)."""
+    """A variant's rows: the protocol's seed, then its further seeds (none in results
+    written without ``Protocol.recipe_seeds``)."""
     return [result["variants"][variant], *result.get("variant_seeds", {}).get(variant, {}).values()]
 
 
 def _spread(values: list[float]) -> str:
     return f"{np.mean(values):.1f} ({min(values):.1f}-{max(values):.1f})"
+
+
+def seed_spread_markdown(result: dict) -> str:
+    """REAL's row of Tab. 1 over the recipe's seeds: mean (lowest-highest) per metric."""
+    rows = seed_rows(result, "real")
+    seeds = [str(result.get("seed", 0)), *result["variant_seeds"]["real"]]
+    cells = ", ".join(f"{label} {_spread([r[k] for r in rows])}" for k, label in (
+        ("aupr", "AUPR"), ("auroc", "AUROC"), ("fpr95", "FPR95"), ("miou_old", "mIoU_old")))
+    return (f"REAL over training seeds {', '.join(seeds)} (M_o trained again from the same M_c; "
+            f"the row above is seed {seeds[0]}), mean (lowest-highest): {cells}.")
 
 
 def ablation_markdown(result: dict) -> str:
@@ -365,6 +377,8 @@ def oseg_markdown(result: dict) -> str:
              "AUPR = trapezoid area under the PR curve (the authors' evaluation); AUPR (AP) = "
              "average precision. FPR95 = false-positive rate at 95 % TPR. The closed-set row "
              "has no unknown score (0, as in the paper).", ""]
+    if result.get("variant_seeds", {}).get("real"):
+        lines += [seed_spread_markdown(result), ""]
     if "per_class" in result:
         lines += per_class_markdown(result)
     if "lcal_only" in variants:

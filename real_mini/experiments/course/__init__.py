@@ -11,6 +11,7 @@ One module per notebook (``scenes``, ``closed``, ``redundancy`` with its 2-D toy
 
 from real_mini.data.dataset import most_novel_scan
 from real_mini.experiments import paper
+from real_mini.experiments.comparison import typical_scan
 from real_mini.experiments.course.closed import (
     confidence_gap,
     failure_figure,
@@ -118,6 +119,7 @@ __all__ = [
     "synthetic_unknown_auroc",
     "tiny_world",
     "train_live",
+    "typical_scan",
     "unknown_filter_report",
     "val_threshold",
 ]
