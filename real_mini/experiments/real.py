@@ -29,19 +29,29 @@ from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split, get_split
 from real_mini.evaluation.evaluate import class_report, closed_confusion
-from real_mini.experiments.oseg import Protocol, oseg_markdown, run_oseg, train_or_reuse
+from real_mini.experiments.oseg import (
+    PROTOCOLS,
+    Protocol,
+    oseg_markdown,
+    run_oseg,
+    train_or_reuse,
+)
 from real_mini.model.network import RealNet, load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import learning_curve_plot
 from real_mini.training.config import Runtime, TrainConfig
 
-#: the OSeg protocol on a few real scans. No upper bound: the train scans of the mini set
-#: hold no novel point, so it would learn the same classes as M_c.
+WORLD = "kitti"  # a SemanticKITTI root takes the KITTI world's split (18 old + other-vehicle)
+#: the OSeg protocol on a few real scans. M_o's recipe is the full protocol's for the KITTI
+#: world, picked on that world's val split, so nothing is picked on the real val scans; REAL
+#: is trained with three seeds, as its spread on 10 val scans is wide (docs/decisions.md,
+#: "Real scans"). No upper bound: the train scans of the mini set hold no novel point, so it
+#: would learn the same classes as M_c.
 REAL_PROTOCOL = Protocol({}, closed_epochs=32, open_epochs=4, upper_epochs=32, lovasz=1.0,
+                         recipe={WORLD: PROTOCOLS["full"].recipe[WORLD]}, recipe_seeds=(1, 2),
                          upper=False)
 #: train-scan counts of the learning curve
 CURVE_SCANS = (5, 10, 20, 40)
-WORLD = "kitti"  # a SemanticKITTI root takes the KITTI world's split (18 old + other-vehicle)
 
 
 def evaluate_closed(model: RealNet, root: str | Path, split: Split, device: str = "cpu") -> dict:
@@ -158,7 +168,8 @@ def real_markdown(result: dict) -> str:
     """The study's tables: Tab. 1 on the val split, M_c per class, zero-shot, the curve."""
     oseg = result["oseg"]
     tables = oseg_markdown(oseg).replace("kitti world (test split)", "real scans (val split)")
-    tables = tables.replace(", kitti world", ", real scans").rstrip().splitlines()
+    tables = tables.replace(", kitti world", ", real scans").replace("test IoU", "val IoU")
+    tables = tables.rstrip().splitlines()
     # the stage times of a rerun that reused its runs are not what training took: the
     # training seconds from the runs' logs follow instead
     lines = [line for line in tables if not line.startswith("Time (s):")] + [""]
