@@ -417,7 +417,7 @@ def recorder(tmp_path):
 
 
 def test_a_protocol_with_recipe_seeds_trains_the_recipe_again(tiny_world, tmp_path, monkeypatch,
-                                                             recorder):
+                                                              recorder):
     from real_mini.experiments import oseg
 
     seen, record = recorder.seen, recorder
@@ -437,7 +437,7 @@ def test_a_protocol_with_recipe_seeds_trains_the_recipe_again(tiny_world, tmp_pa
 
 
 def test_recipe_seeds_train_without_sweeps_too(tiny_world, tmp_path, monkeypatch, recorder):
-    """A world without sweeps (the nuScenes world, the real scans) still seeds the recipe:
+    """A protocol without sweeps (``REAL_PROTOCOL``, the real scans) still seeds the recipe:
     REAL's spread beside Tab. 1."""
     from real_mini.experiments import oseg
 

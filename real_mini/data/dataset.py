@@ -75,7 +75,8 @@ def model_labels(
 
 
 def most_novel_scan(data: LidarDataset, split: Split) -> int:
-    """Index of the scan with the most novel (eval-unknown) points: the one the figures show."""
+    """Index of the scan with the most novel (eval-unknown) points (the nearest, largest
+    object: Fig. 5 shows :func:`~real_mini.experiments.comparison.typical_scan` instead)."""
     counts = [int((model_labels(data[i], split, "eval") == UNKNOWN).sum())
               for i in range(len(data))]
     return int(np.argmax(counts))

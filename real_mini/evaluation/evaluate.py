@@ -89,6 +89,9 @@ class Collected:
         """One :class:`Collected` per scan (the arrays split at :attr:`scan_sizes`)."""
         if self.scan_sizes is None:
             raise ValueError("these points were collected without their scan boundaries")
+        if self.scan_sizes.sum() != len(self.target):
+            raise ValueError(f"scan_sizes add up to {self.scan_sizes.sum()} points, not to the "
+                             f"{len(self.target)} collected")
         cuts = np.cumsum(self.scan_sizes)[:-1]
         return [Collected(t, p, s) for t, p, s in zip(np.split(self.target, cuts),
                                                      np.split(self.pred, cuts),

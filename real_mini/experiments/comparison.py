@@ -59,6 +59,8 @@ def typical_scan_of(msp: Collected, real: Collected) -> int:
     says rather than one method's best or worst scan. (The scan with most novel points
     holds the nearest, largest object, where MSP does best: on the KITTI world's shipped
     models its AUROC there is 80.9 against 55.4 over the split.)"""
+    if not np.array_equal(msp.scan_sizes, real.scan_sizes):
+        raise ValueError("msp and real were collected on different scans")
     scans = {"msp": msp.per_scan(), "real": real.per_scan()}
     per_scan, pooled = [], {"msp": [], "real": []}
     for i, (a, b) in enumerate(zip(scans["msp"], scans["real"], strict=True)):
@@ -82,7 +84,7 @@ def typical_scan_of(msp: Collected, real: Collected) -> int:
 
 
 def render_comparison(m_c, m_o, scan, split: Split, path: Path, device: str = "cpu") -> Path:
-    """:func:`comparison_figure` of ``scan`` (:func:`typical_scan` picks the test scan) at
+    """:func:`comparison_figure` of ``scan`` (:func:`typical_scan_of` picks the test scan) at
     :data:`FIG5_TPR` recall on it."""
     return save_png(comparison_figure(m_c, m_o, scan, split, device=device), path)
 

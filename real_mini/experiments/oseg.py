@@ -119,6 +119,9 @@ PROTOCOLS = {
                      recipe={"kitti": {"lambda_syn": 3.0, "lambda_cal": 0.01,
                                        "synthesis": "ground"},
                              "nuscenes": {"synthesis": "ground", "p_syn": 0.8}},
+                     # one seed on the nuScenes world: it has no sweep whose noise the seeds
+                     # would measure, its REAL margin (AUPR 17.5 against 4.4) is far above a
+                     # seed's, and the full protocol is already over its time budget
                      per_world={"nuscenes": {"recipe_seeds": ()}}),
 }
 
