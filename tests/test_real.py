@@ -127,3 +127,16 @@ def test_shipped_real_models_reproduce_the_committed_study():
     committed = C.real_results()["closed"]["miou_old"]
     assert real.evaluate_closed(m_c, root, get_split("kitti"))["miou_old"] == pytest.approx(
         committed, abs=0.5)
+
+
+def test_tab1_miou_old_is_also_given_over_the_classes_the_val_scans_hold():
+    """Tab. 1 counts a class the val scans lack as IoU 0 once a model predicts it; the study
+    also prints its own mIoU_old, over the classes present (the per-class table's mean)."""
+    per = {"closed": {"car": {"iou": 40.0}, "road": {"iou": 60.0}},
+           "real": {"car": {"iou": 30.0}, "road": {"iou": 60.0}}}
+    oseg = {"per_class": per, "table1": {"closed": {"miou_old": 50.0}, "real": {"miou_old": 30.0}}}
+    text = real.present_classes_markdown(oseg)
+    assert "Over the 2 old classes" in text and "M_c 50.0, REAL 45.0." in text
+    assert "at IoU 0" in text and "REAL 30.0." in text  # REAL predicted an absent class
+    oseg["table1"]["real"]["miou_old"] = 45.0
+    assert "at IoU 0" not in real.present_classes_markdown(oseg)

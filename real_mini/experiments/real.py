@@ -164,6 +164,24 @@ def run_real(
     return result
 
 
+def present_classes_markdown(oseg: dict) -> str:
+    """M_c's and REAL's mIoU_old over the old classes with ground truth in the val scans
+    (the study's definition, :func:`evaluate_closed`), beside Tab. 1's, which also counts
+    an old class the val scans lack as IoU 0 wherever a model predicts it."""
+    rows, per = oseg["table1"], oseg["per_class"]
+    present = {m: float(np.mean([c["iou"] for c in per[m].values()])) for m in ("closed", "real")}
+    text = (f"Over the {len(per['closed'])} old classes with ground truth in the val scans (the "
+            "study's mIoU_old, the mean of the per-class table below): "
+            f"M_c {present['closed']:.1f}, REAL {present['real']:.1f}.")
+    lost = {m: present[m] - rows[m]["miou_old"] for m in present}
+    if max(lost.values()) >= 0.5:
+        text += (" Tab. 1's mIoU_old also averages in, at IoU 0, every old class these scans "
+                 "lack that a model predicts somewhere: "
+                 + ", ".join(f"{'M_c' if m == 'closed' else 'REAL'} {rows[m]['miou_old']:.1f}"
+                             for m in present) + ".")
+    return text
+
+
 def real_markdown(result: dict) -> str:
     """The study's tables: Tab. 1 on the val split, M_c per class, zero-shot, the curve."""
     oseg = result["oseg"]
@@ -173,6 +191,9 @@ def real_markdown(result: dict) -> str:
     # the stage times of a rerun that reused its runs are not what training took: the
     # training seconds from the runs' logs follow instead
     lines = [line for line in tables if not line.startswith("Time (s):")] + [""]
+    if "per_class" in oseg:
+        at = lines.index(next(x for x in lines if x.startswith("### Tab. 1 per class")))
+        lines[at:at] = [present_classes_markdown(oseg), ""]
     if "train_s" in result:
         lines += ["Training time from the runs' logs (s): " + ", ".join(
             f"{name} {sec:.0f}" for name, sec in result["train_s"].items()), ""]
