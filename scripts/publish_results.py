@@ -23,7 +23,7 @@ from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import get_split
 from real_mini.experiments.incremental import il_markdown
 from real_mini.experiments.open_world import open_world_markdown
-from real_mini.experiments.oseg import oseg_markdown
+from real_mini.experiments.oseg_tables import oseg_markdown
 
 REPO = Path(__file__).resolve().parents[1]
 

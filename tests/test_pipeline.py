@@ -280,7 +280,7 @@ def test_table1_marks_metrics_that_are_undefined_without_novel_points():
 
 
 def test_ablation_tables_show_val_next_to_test_and_mark_missing_val():
-    from real_mini.experiments.oseg import oseg_markdown
+    from real_mini.experiments.oseg_tables import oseg_markdown
 
     def row(x, val=True):
         r = {"aupr": x, "aupr_ap": x, "auroc": x, "fpr95": x, "miou_old": x, "miou_novel": x,
@@ -303,7 +303,7 @@ def test_ablation_tables_show_val_next_to_test_and_mark_missing_val():
 def test_per_class_table_scores_each_old_class_and_names_the_ones_below_the_goal():
     from real_mini.data.taxonomy import IGNORE, KITTI_SPLIT, UNKNOWN
     from real_mini.evaluation.evaluate import Collected, per_class_report
-    from real_mini.experiments.oseg import oseg_markdown
+    from real_mini.experiments.oseg_tables import oseg_markdown
 
     car, road, truck = (KITTI_SPLIT.model_classes.index(c) for c in ("car", "road", "truck"))
     target = np.array([car] * 4 + [road] * 995 + [truck] * 1 + [UNKNOWN] * 3 + [IGNORE] * 2)
@@ -330,7 +330,7 @@ def _sweep_row(x: float, val_aupr_offset: float = 0.0) -> dict:
 
 
 def test_sweep_points_spread_over_seeds_in_the_table_and_figure():
-    from real_mini.experiments.oseg import oseg_markdown
+    from real_mini.experiments.oseg_tables import oseg_markdown
     from real_mini.rendering.plots import sweep_plot
 
     row = _sweep_row
@@ -366,7 +366,7 @@ def test_sweep_points_spread_over_seeds_in_the_table_and_figure():
 def test_the_recipes_seeds_shade_its_noise_across_every_sweep_panel():
     """Full-protocol results seed the recipe only: one seed per sweep point, the recipe's
     range shaded in each panel and printed in the table; the other points say "one seed"."""
-    from real_mini.experiments.oseg import oseg_markdown
+    from real_mini.experiments.oseg_tables import oseg_markdown
     from real_mini.rendering.plots import sweep_plot
 
     def row(x):

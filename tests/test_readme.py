@@ -32,7 +32,7 @@ def test_committed_tables_are_rendered_from_the_committed_results_json():
     from real_mini.data.taxonomy import get_split
     from real_mini.experiments.incremental import il_markdown
     from real_mini.experiments.open_world import open_world_markdown
-    from real_mini.experiments.oseg import oseg_markdown
+    from real_mini.experiments.oseg_tables import oseg_markdown
 
     checked = 0
     for mode in ("quick", "full"):

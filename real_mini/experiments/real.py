@@ -29,13 +29,8 @@ from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split, get_split
 from real_mini.evaluation.evaluate import class_report, closed_confusion
-from real_mini.experiments.oseg import (
-    PROTOCOLS,
-    Protocol,
-    oseg_markdown,
-    run_oseg,
-    train_or_reuse,
-)
+from real_mini.experiments.oseg import PROTOCOLS, Protocol, run_oseg, train_or_reuse
+from real_mini.experiments.oseg_tables import oseg_markdown
 from real_mini.model.network import RealNet, load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import learning_curve_plot
@@ -164,12 +159,18 @@ def run_real(
     return result
 
 
+def present_miou_old(oseg: dict) -> dict[str, float]:
+    """M_c's and REAL's mIoU_old over the old classes with ground truth in the val scans (the
+    study's definition, as :func:`evaluate_closed`): the mean of Tab. 1's per-class IoUs.
+    Tab. 1's own mIoU_old also counts an old class the val scans lack, at IoU 0, wherever a
+    model predicts it."""
+    return {m: float(np.mean([c["iou"] for c in oseg["per_class"][m].values()]))
+            for m in ("closed", "real")}
+
+
 def present_classes_markdown(oseg: dict) -> str:
-    """M_c's and REAL's mIoU_old over the old classes with ground truth in the val scans
-    (the study's definition, :func:`evaluate_closed`), beside Tab. 1's, which also counts
-    an old class the val scans lack as IoU 0 wherever a model predicts it."""
-    rows, per = oseg["table1"], oseg["per_class"]
-    present = {m: float(np.mean([c["iou"] for c in per[m].values()])) for m in ("closed", "real")}
+    """:func:`present_miou_old` beside Tab. 1's mIoU_old, where the two differ."""
+    rows, per, present = oseg["table1"], oseg["per_class"], present_miou_old(oseg)
     text = (f"Over the {len(per['closed'])} old classes with ground truth in the val scans (the "
             "study's mIoU_old, the mean of the per-class table below): "
             f"M_c {present['closed']:.1f}, REAL {present['real']:.1f}.")
@@ -192,7 +193,7 @@ def real_markdown(result: dict) -> str:
     # training seconds from the runs' logs follow instead
     lines = [line for line in tables if not line.startswith("Time (s):")] + [""]
     if "per_class" in oseg:
-        at = lines.index(next(x for x in lines if x.startswith("### Tab. 1 per class")))
+        at = next(i for i, x in enumerate(lines) if x.startswith("### Tab. 1 per class"))
         lines[at:at] = [present_classes_markdown(oseg), ""]
     if "train_s" in result:
         lines += ["Training time from the runs' logs (s): " + ", ".join(

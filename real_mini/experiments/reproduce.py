@@ -18,7 +18,8 @@ from real_mini.data.taxonomy import get_split
 from real_mini.data.worlds import WORLDS, world_for_format
 from real_mini.experiments.incremental import il_markdown, run_il
 from real_mini.experiments.open_world import open_world_markdown, run_open_world
-from real_mini.experiments.oseg import oseg_markdown, run_oseg
+from real_mini.experiments.oseg import run_oseg
+from real_mini.experiments.oseg_tables import oseg_markdown
 from real_mini.experiments.ship import ship, shipped_models
 
 
