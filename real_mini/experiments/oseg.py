@@ -107,10 +107,13 @@ PROTOCOLS = {
     # 24 test scans: enough novel objects to order the IL rows (docs/decisions.md, "splits")
     "quick": Protocol({"train": 24, "val": 6, "test": 24}, 10, 3, 10, ablations=False,
                       il_epochs=3, il_rc_lr_scale=30.0, il_lambda_syn=0.1,
-                      recipe={"kitti": {"lambda_syn": 0.5}, "nuscenes": {"synthesis": "ground"}},
+                      # the nuScenes world's M_o: its RCs at 10x the rate, for 10 epochs
+                      # (docs/decisions.md, "quick protocol, nuScenes-world M_o")
+                      recipe={"kitti": {"lambda_syn": 0.5},
+                              "nuscenes": {"synthesis": "ground", "rc_lr_scale": 10.0}},
                       discovery_tpr=0.7, discovery_min_points=3,
                       per_world={"nuscenes": {"closed_epochs": 30, "upper_epochs": 30,
-                                              "open_epochs": 6, "il_sequential_epochs": 6}}),
+                                              "open_epochs": 10, "il_sequential_epochs": 6}}),
     # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("more train
     # scans and steps for M_c", "IL schedule", "Lovász in the fine-tuning stages"); the
     # train scans do not depend on the val / test counts, so the trained models do not either
