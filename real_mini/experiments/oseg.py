@@ -69,8 +69,8 @@ class Protocol:
     # weight of the Lovász-softmax term in every stage: fine-tuning M_c without the loss
     # it learned with undid its small classes (docs/decisions.md, "Lovász in fine-tuning")
     lovasz: float = 0.0
-    # M_o's recipe per world where it differs from the paper's (TrainConfig fields: λ_syn,
-    # p_syn, synthesis): picked on val as the highest val AUROC whose val mIoU_old stays
+    # M_o's recipe per world where it differs from the paper's (TrainConfig fields of the open
+    # stage only: λ_syn, λ_cal, p_syn, synthesis, rc_lr_scale): picked on val as the highest val AUROC whose val mIoU_old stays
     # within the protocol's goal of M_c's, 1 point in the full protocol and 3 in the quick
     # one (docs/decisions.md, "OSeg recipe per world")
     recipe: dict[str, dict] = field(default_factory=dict)
