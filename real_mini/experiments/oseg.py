@@ -70,9 +70,9 @@ class Protocol:
     # it learned with undid its small classes (docs/decisions.md, "Lovász in fine-tuning")
     lovasz: float = 0.0
     # M_o's recipe per world where it differs from the paper's (TrainConfig fields of the open
-    # stage only: λ_syn, λ_cal, p_syn, synthesis, rc_lr_scale): picked on val as the highest val AUROC whose val mIoU_old stays
-    # within the protocol's goal of M_c's, 1 point in the full protocol and 3 in the quick
-    # one (docs/decisions.md, "OSeg recipe per world")
+    # stage only: λ_syn, λ_cal, p_syn, synthesis, rc_lr_scale): picked on val as the highest
+    # val AUROC whose val mIoU_old stays within the protocol's goal of M_c's, 1 point in the
+    # full protocol and 3 in the quick one (docs/decisions.md, "OSeg recipe per world")
     recipe: dict[str, dict] = field(default_factory=dict)
     # the upper bound of Tab. 1: left out where the train scans hold no novel point
     upper: bool = True
