@@ -70,12 +70,13 @@ def generate_world(
                else f"{world}-{name}-{i:06d}")
         if key in reuse and all((root / f).is_file() for f in reuse[key].values()):
             entry = reuse[key]
-        elif fmt == "semantickitti":
-            path = formats.write_semantickitti(root, KITTI_SEQUENCES[name], i,
-                                               generate_scan(config, scan_seed(seed, k, i)))
-            entry = {"lidar": str(path.relative_to(root))}
         else:
-            entry = formats.write_nuscenes(root, key, generate_scan(config, scan_seed(seed, k, i)))
+            scan = generate_scan(config, scan_seed(seed, k, i))
+            if fmt == "semantickitti":
+                path = formats.write_semantickitti(root, KITTI_SEQUENCES[name], i, scan)
+                entry = {"lidar": str(path.relative_to(root))}
+            else:
+                entry = formats.write_nuscenes(root, key, scan)
         index["scans"][key] = entry
         index["splits"].setdefault(name, []).append(key)
     # the index is written last: a world without it is incomplete and never trusted
