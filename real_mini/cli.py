@@ -143,7 +143,7 @@ def _reproduce(a: argparse.Namespace) -> None:
 
     summary = reproduce(out=a.out, mode="full" if a.full else "quick", worlds=a.worlds,
                         data=a.data, format=a.format, device=a.device, force=a.force,
-                        ship_to=a.ship)
+                        ship_to=a.ship, jobs=a.jobs)
     print(summary)
 
 
@@ -337,6 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--format", choices=formats)
     q.add_argument("--device", default="cpu")
     q.add_argument("--force", action="store_true", help="retrain runs whose config changed")
+    q.add_argument("--jobs", type=int,
+                   help="runs side by side (default: 2 for --quick, at 1 thread each, so its "
+                        "numbers are the same at any --jobs; 1 for --full)")
     q.add_argument("--ship", metavar="DIR",
                    help="also ship M_c, M_o, the upper bound and the REAL IL models of each "
                    "world here (half precision) with their check metrics")

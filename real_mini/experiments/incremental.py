@@ -35,7 +35,7 @@ from real_mini.evaluation.evaluate import (
     predict_open,
     predict_scan,
 )
-from real_mini.experiments.oseg import PROTOCOLS, train_or_reuse
+from real_mini.experiments.oseg import PROTOCOLS, Protocol, train_or_reuse
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.views import focus_camera, object_callouts, prediction_panels
@@ -52,16 +52,14 @@ REAL_ABLATIONS = {"real_th": {"pseudo_threshold": 0.9},
                   "real_bn": {"freeze_bn": False}}
 
 
-def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu",
-           force: bool = False) -> dict:
-    """Tab. 3 / Tab. 4 (+ Tab. 5 and Fig. 7 on the nuScenes world) from an OSeg result."""
-    world, root = oseg["world"], Path(oseg["data"])
-    split = get_split(world)
-    proto = PROTOCOLS[mode].for_world(world)
-    out = Path(out)
-    runs = out / "runs" / world
-    ck = oseg["checkpoints"]
-    n = len(split.novel)
+def il_runs(world: str, root: str | Path, out: str | Path, proto: Protocol, open_real: str,
+            device: str = "cpu") -> dict[str, TrainConfig]:
+    """Every training run of :func:`run_il`, in the order it trains them: the Tab. 3 / Tab. 4
+    methods (all novel classes in one step from M_o, ``open_real``), REAL's ablations, and
+    Tab. 5's chain ``seq:1`` .. ``seq:n`` (one class per step, each from the last one's
+    ``model.pt``; the nuScenes world only). Each trains into ``<out>/runs/<world>/``."""
+    runs = Path(out) / "runs" / world
+    n = len(get_split(world).novel)
 
     def cfg(name: str, init: str, step: int, method: str = "real", epochs: int | None = None,
             **kw) -> TrainConfig:
@@ -76,14 +74,33 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
             batch_size=proto.batch_size, seed=proto.seed, device=device, lovasz=proto.lovasz,
             **kw))
 
+    planned = {method: cfg(f"il-{method}", open_real, n, method=method)
+               for method in ("finetune", "feature", "lwf", "real")}
+    for name, fields in REAL_ABLATIONS.items() if proto.ablations else ():
+        planned[name] = cfg("il-" + name.replace("_", "-"), open_real, n, **fields)
+    if n > 1:
+        init = open_real
+        for k in range(1, n + 1):
+            planned[f"seq:{k}"] = cfg(f"il-seq-{k}", init, k, epochs=proto.sequential_epochs)
+            init = str(runs / f"il-seq-{k}" / "model.pt")
+    return planned
+
+
+def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu",
+           force: bool = False, protocol: Protocol | None = None) -> dict:
+    """Tab. 3 / Tab. 4 (+ Tab. 5 and Fig. 7 on the nuScenes world) from an OSeg result;
+    ``protocol`` replaces the one ``mode`` names."""
+    world, root = oseg["world"], Path(oseg["data"])
+    split = get_split(world)
+    proto = (protocol or PROTOCOLS[mode]).for_world(world)
+    out = Path(out)
+    ck = oseg["checkpoints"]
+    n = len(split.novel)
+    planned = il_runs(world, root, out, proto, ck["open-real"], device)
     # all novel classes at once (Tab. 3 with n = 1, Tab. 4 with n = 4)
     paths = {"closed": ck["closed"], "upper": ck["upper"]}
-    for method in ("finetune", "feature", "lwf", "real"):
-        paths[method] = str(train_or_reuse(cfg(f"il-{method}", ck["open-real"], n,
-                                               method=method), force))
-    for name, fields in REAL_ABLATIONS.items() if proto.ablations else ():
-        run = "il-" + name.replace("_", "-")
-        paths[name] = str(train_or_reuse(cfg(run, ck["open-real"], n, **fields), force))
+    for name in (k for k in planned if not k.startswith("seq:")):
+        paths[name] = str(train_or_reuse(planned[name], force))
     val, test = open_dataset(root, "val"), open_dataset(root, "test")
     table: dict[str, dict] = {}
     pseudo: dict[str, dict] = {}
@@ -99,13 +116,12 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
               "checkpoints": paths}
 
     if n > 1:  # Tab. 5: one class per step, each from the previous model
-        init, steps, before = ck["open-real"], [], test_scans["closed"]
+        steps, before = [], test_scans["closed"]
         for k in range(1, n + 1):
-            init = str(train_or_reuse(cfg(f"il-seq-{k}", init, k,
-                                          epochs=proto.sequential_epochs), force))
-            model, payload = load_checkpoint(init, split=split)
+            step_model = str(train_or_reuse(planned[f"seq:{k}"], force))
+            model, payload = load_checkpoint(step_model, split=split)
             per_scan = closed_confusion(model, test, split, n, device, per_scan=True)
-            steps.append({"step": k, "checkpoint": init,
+            steps.append({"step": k, "checkpoint": step_model,
                           "pseudo_labels": payload.get("pseudo_label_quality"),
                           "val": il_metrics(model, val, split, n, device),
                           "test": {**il_scores(per_scan, split, intervals=True),

@@ -36,7 +36,7 @@ from real_mini.evaluation.evaluate import (
     pick_model_threshold,
     predict_scan,
 )
-from real_mini.experiments.oseg import PROTOCOLS, train_or_reuse
+from real_mini.experiments.oseg import PROTOCOLS, Protocol, train_or_reuse
 from real_mini.model.network import load_checkpoint
 from real_mini.training.config import Incremental, Runtime, Synthesis, TrainConfig
 
@@ -69,14 +69,24 @@ def discovery_round(
 def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
                    device: str = "cpu", force: bool = False) -> dict:
     """The loop over every novel class of a world, next to the all-labels sequential run."""
-    world, root = oseg["world"], Path(oseg["data"])
+    world = oseg["world"]
+    rounds = open_world_rounds(world, oseg["data"], oseg["checkpoints"]["open-real"], out, mode,
+                               device, force)
+    return write_open_world(world, rounds, il, out)
+
+
+def open_world_rounds(world: str, data: str | Path, open_real: str, out: str | Path,
+                      mode: str = "quick", device: str = "cpu", force: bool = False,
+                      protocol: Protocol | None = None) -> list[dict]:
+    """Every round of the loop from M_o (``open_real``), trained into ``<out>/runs/<world>/``;
+    ``protocol`` replaces the one ``mode`` names."""
+    root = Path(data)
     split = get_split(world)
-    proto = PROTOCOLS[mode].for_world(world)
-    out = Path(out)
-    runs = out / "runs" / world
+    proto = (protocol or PROTOCOLS[mode]).for_world(world)
+    runs = Path(out) / "runs" / world
     train_set, test = open_dataset(root, "train"), open_dataset(root, "test")
     val = open_dataset(root, "val")
-    init, rounds, before = oseg["checkpoints"]["open-real"], [], None
+    init, rounds, before = open_real, [], None
     recall = {} if proto.discovery_tpr is None else {"rule": "tpr", "tpr": proto.discovery_tpr}
     discovery = {"rule": f"{100 * proto.discovery_tpr:.0f} % val TPR" if recall else "best val F1",
                  "min_points": proto.discovery_min_points}
@@ -103,10 +113,17 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
             stats["test"]["change"] = il_change(before, per_scan, split, "miou_novel")
         before = per_scan
         rounds.append(stats)
-    result = {"world": world, "rounds": rounds,
-              "all_labels": il.get("sequential", [])}
+    return rounds
+
+
+def write_open_world(world: str, rounds: list[dict], il: dict, out: str | Path) -> dict:
+    """The loop's result beside Tab. 5's all-labels steps (``il``), as
+    ``<out>/open_world_<world>.json`` and ``.md``."""
+    result = {"world": world, "rounds": rounds, "all_labels": il.get("sequential", [])}
+    out = Path(out)
     write_json_atomic(out / f"open_world_{world}.json", result)
-    write_bytes_atomic(out / f"open_world_{world}.md", open_world_markdown(result, split).encode())
+    write_bytes_atomic(out / f"open_world_{world}.md",
+                       open_world_markdown(result, get_split(world)).encode())
     return result
 
 

@@ -84,6 +84,11 @@ class Protocol:
     discovery_min_points: int = 15
     batch_size: int = 1
     seed: int = 0
+    # reproduce's tasks side by side (``--jobs``), and the torch threads of each: fixed, so
+    # the numbers are the same at any --jobs; None: the machine's cores shared out among the
+    # jobs (the full protocol's committed models trained at 2 threads, one after the other)
+    jobs: int = 1
+    threads: int | None = None
     # Protocol fields of one world where they differ from the rest (the quick protocol's
     # nuScenes world trains M_c, the upper bound and M_o longer: its scans cost a third of
     # a KITTI-world scan's step; docs/decisions.md, "quick protocol, nuScenes-world epochs")
@@ -112,6 +117,9 @@ PROTOCOLS = {
                       recipe={"kitti": {"lambda_syn": 0.5},
                               "nuscenes": {"synthesis": "ground", "rc_lr_scale": 10.0}},
                       discovery_tpr=0.7, discovery_min_points=3,
+                      # two tasks side by side at one thread each: 29 % less wall time than
+                      # one after the other at two (docs/decisions.md, "quick protocol, jobs")
+                      jobs=2, threads=1,
                       per_world={"nuscenes": {"closed_epochs": 30, "upper_epochs": 30,
                                               "open_epochs": 10, "il_sequential_epochs": 6}}),
     # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("more train
@@ -163,6 +171,56 @@ def num_redundant_for(split: Split) -> int:
     return max(DEFAULTS["num_redundant"], len(split.novel) + 1)
 
 
+def oseg_variants(world: str, proto: Protocol) -> tuple[dict[str, dict], dict]:
+    """The sweep and ablation variants of M_o by name, and the recipe they vary (the centre)."""
+    split = get_split(world)
+    centre = {**DEFAULTS, "num_redundant": num_redundant_for(split), "synthesis": "plain",
+              **proto.recipe.get(world, {})}
+    sweeps = proto.sweeps if world == "kitti" else {}
+    variants_of: dict[str, dict] = {}
+    if proto.ablations:  # L_cal alone synthesizes nothing: no λ_syn, no p_syn
+        variants_of["lcal_only"] = {**centre, "synthesis": "none",
+                                    "lambda_syn": DEFAULTS["lambda_syn"], "p_syn": None}
+        for synthesis in ("plain", "ground"):
+            variants_of[synthesis] = {**centre, "synthesis": synthesis}
+    for param, values in sweeps.items():
+        for v in sorted({*values, centre[param]}):  # the recipe's own value is a point too
+            variants_of[f"{param}={v:g}"] = {
+                **centre, param: int(v) if param == "num_redundant" else v}
+    return variants_of, centre
+
+
+def oseg_runs(world: str, root: str | Path, out: str | Path, proto: Protocol,
+              device: str = "cpu", closed_init: str | None = None) -> dict[str, TrainConfig]:
+    """Every training run of :func:`run_oseg`, in the order it trains them: ``closed`` (M_c),
+    ``upper``, ``open:<variant>`` (M_o is ``open:real``, then the sweeps and ablations) and
+    ``seed:<s>`` (the recipe's further seeds). Each trains into ``<out>/runs/<world>/``, and
+    every open run starts from ``closed/model.pt``."""
+    runs = Path(out) / "runs" / world
+
+    def cfg(name: str, stage: str, epochs: int, **kw) -> TrainConfig:
+        return TrainConfig.from_dict({
+            "stage": stage, "data": str(root), "out": str(runs / name), "world": world,
+            "epochs": epochs, "batch_size": proto.batch_size, "seed": proto.seed,
+            "device": device, "lovasz": proto.lovasz, **kw})
+
+    planned = {"closed": cfg("closed", "closed", proto.closed_epochs, init=closed_init)}
+    if proto.upper:
+        planned["upper"] = cfg("upper", "upper", proto.upper_epochs)
+    closed = str(runs / "closed" / "model.pt")
+    variants_of, centre = oseg_variants(world, proto)
+    open_runs = {"real": centre} | {k: v for k, v in variants_of.items() if v != centre}
+    for name, kw in open_runs.items():
+        planned[f"open:{name}"] = cfg("open-" + name.replace("=", "-"), "open",
+                                      proto.open_epochs, init=closed, **kw)
+    # REAL's seed noise: the recipe's M_o again with further seeds (seeding every sweep
+    # point would cost 2 x 8 more M_o runs; docs/decisions.md, "Fig. 6's seed spread")
+    for s in proto.recipe_seeds:
+        planned[f"seed:{s}"] = cfg(f"open-real-seed{s}", "open", proto.open_epochs,
+                                   init=closed, **{**centre, "seed": s})
+    return planned
+
+
 def run_oseg(
     world: str, out: str | Path, mode: str = "quick", data: str | None = None,
     device: str = "cpu", force: bool = False, log=print, protocol: Protocol | None = None,
@@ -183,53 +241,26 @@ def run_oseg(
     root = Path(data) if data else generate_world(world, out / "worlds" / world, proto.sizes,
                                                   seed=proto.seed, force=force)
     timings["data"] = time.time() - t0
-    runs = out / "runs" / world
-
-    def cfg(name: str, stage: str, epochs: int, **kw) -> TrainConfig:
-        return TrainConfig.from_dict({
-            "stage": stage, "data": str(root), "out": str(runs / name), "world": world,
-            "epochs": epochs, "batch_size": proto.batch_size, "seed": proto.seed,
-            "device": device, "lovasz": proto.lovasz, **kw})
-
+    planned = oseg_runs(world, root, out, proto, device, closed_init)
     t0 = time.time()
-    closed = train_or_reuse(cfg("closed", "closed", proto.closed_epochs, init=closed_init),
-                            force)
+    closed = train_or_reuse(planned["closed"], force)
     timings["train closed"] = time.time() - t0
     upper = None
-    if proto.upper:
+    if "upper" in planned:
         t0 = time.time()
-        upper = train_or_reuse(cfg("upper", "upper", proto.upper_epochs), force)
+        upper = train_or_reuse(planned["upper"], force)
         timings["train upper"] = time.time() - t0
-    # the recipe of M_o, and the centre of every sweep and ablation
-    centre = {**DEFAULTS, "num_redundant": num_redundant_for(split), "synthesis": "plain",
-              **proto.recipe.get(world, {})}
-    sweeps = proto.sweeps if world == "kitti" else {}
-    variants_of: dict[str, dict] = {}
-    if proto.ablations:  # L_cal alone synthesizes nothing: no λ_syn, no p_syn
-        variants_of["lcal_only"] = {**centre, "synthesis": "none",
-                                    "lambda_syn": DEFAULTS["lambda_syn"], "p_syn": None}
-        for synthesis in ("plain", "ground"):
-            variants_of[synthesis] = {**centre, "synthesis": synthesis}
-    for param, values in sweeps.items():
-        for v in sorted({*values, centre[param]}):  # the recipe's own value is a point too
-            variants_of[f"{param}={v:g}"] = {
-                **centre, param: int(v) if param == "num_redundant" else v}
+    variants_of, centre = oseg_variants(world, proto)
     # a variant equal to the recipe is the "real" run itself
-    open_runs = {"real": centre} | {k: v for k, v in variants_of.items() if v != centre}
     aliases = [k for k, v in variants_of.items() if v == centre]
     t0 = time.time()
+    opens = [k for k in planned if k.startswith("open:")]
     open_ckpts = {}
-    for name, kw in tqdm(open_runs.items(), desc=f"{world} OSeg runs", leave=False):
-        c = cfg("open-" + name.replace("=", "-"), "open", proto.open_epochs, init=str(closed),
-                **kw)
-        open_ckpts[name] = train_or_reuse(c, force)
+    for key in tqdm(opens, desc=f"{world} OSeg runs", leave=False):
+        open_ckpts[key.removeprefix("open:")] = train_or_reuse(planned[key], force)
     timings["train open"] = time.time() - t0
-    # REAL's seed noise: the recipe's M_o again with further seeds (seeding every sweep
-    # point would cost 2 x 8 more M_o runs; docs/decisions.md, "Fig. 6's seed spread")
     t0 = time.time()
-    seeded = {s: train_or_reuse(cfg(f"open-real-seed{s}", "open", proto.open_epochs,
-                                    init=str(closed), **{**centre, "seed": s}), force)
-              for s in proto.recipe_seeds}
+    seeded = {s: train_or_reuse(planned[f"seed:{s}"], force) for s in proto.recipe_seeds}
     if seeded:
         timings["train open, further seeds"] = time.time() - t0
 

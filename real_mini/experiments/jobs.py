@@ -1,0 +1,126 @@
+"""A task graph run on worker processes side by side: ``reproduce --jobs N``.
+
+A :class:`Task` is a module-level function with its arguments, the tasks it waits
+for (``needs``) and the tasks whose results it takes as keyword arguments
+(``inputs``). :func:`run_tasks` starts, whenever a worker is free, the first task
+in list order whose needs are done, so the list order is the priority.
+
+Why processes at one thread each: on 2 cores two single-threaded trainings side by
+side beat one two-threaded training after the other (the quick run's two M_c: 104 s
+of wall time against 147 s; docs/results.md, session 29). Why a fixed thread count:
+a run's weights depend on it (float sums in another order), so a protocol's numbers
+are the same at any ``jobs`` only when every task runs at the same ``threads``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+
+from real_mini.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of work: ``fn(*args, **kwargs, **{k: result of task v for k, v in inputs})``."""
+
+    name: str
+    fn: Callable[..., Any]
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+    needs: tuple[str, ...] = ()
+    inputs: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def waits_for(self) -> set[str]:
+        return set(self.needs) | set(self.inputs.values())
+
+
+def check_graph(tasks: list[Task]) -> None:
+    """Refuse a graph that could not finish: a name twice, or a task that waits for one
+    that is not listed before it (so list order is always a valid order to run in)."""
+    seen: set[str] = set()
+    for t in tasks:
+        if t.name in seen:
+            raise ConfigError(f"task {t.name!r} is listed twice")
+        missing = t.waits_for - seen
+        if missing:
+            raise ConfigError(f"task {t.name!r} waits for {sorted(missing)}, "
+                              "which are not listed before it")
+        seen.add(t.name)
+
+
+def _timed(fn: Callable[..., Any], args: tuple, kwargs: dict) -> tuple[Any, float]:
+    t0 = time.time()
+    return fn(*args, **kwargs), time.time() - t0
+
+
+def _start_worker(threads: int | None) -> None:
+    if threads:
+        torch.set_num_threads(threads)
+    # one progress bar per worker would interleave on one terminal; the parent logs each
+    # task instead (the trainer's per-epoch lines still print)
+    os.environ["TQDM_DISABLE"] = "1"
+
+
+def run_tasks(tasks: list[Task], jobs: int = 1, threads: int | None = None,
+              log: Callable[[str], Any] = print) -> tuple[dict[str, Any], dict[str, float]]:
+    """Run every task, ``jobs`` at a time, each at ``threads`` torch threads (None: as set);
+    returns the results and the seconds of each task by name. ``jobs=1`` runs them in this
+    process, in list order. A failing task stops the rest and raises its error."""
+    check_graph(tasks)
+    if jobs < 1:
+        raise ConfigError(f"jobs must be at least 1, not {jobs}")
+    results: dict[str, Any] = {}
+    seconds: dict[str, float] = {}
+
+    def call_args(t: Task) -> dict:
+        return {**t.kwargs, **{k: results[v] for k, v in t.inputs.items()}}
+
+    if jobs == 1:
+        before = torch.get_num_threads()
+        if threads:
+            torch.set_num_threads(threads)
+        try:
+            for t in tasks:
+                results[t.name], seconds[t.name] = _timed(t.fn, t.args, call_args(t))
+        finally:
+            torch.set_num_threads(before)
+        return results, seconds
+
+    waiting = list(tasks)
+    running: dict[Future, Task] = {}
+    t_start = time.time()
+    # spawn, not fork: a forked child of a process whose OpenMP pool is running can hang
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_start_worker, initargs=(threads,)) as pool:
+        try:
+            while waiting or running:
+                for t in [t for t in waiting if t.waits_for <= results.keys()]:
+                    if len(running) == jobs:
+                        break
+                    waiting.remove(t)
+                    running[pool.submit(_timed, t.fn, t.args, call_args(t))] = t
+                if not running:  # cannot happen after check_graph; never spin
+                    raise ConfigError(f"tasks {[t.name for t in waiting]} can never start")
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    t = running.pop(future)
+                    try:
+                        results[t.name], seconds[t.name] = future.result()
+                    except BaseException as e:
+                        e.add_note(f"(in the reproduce task {t.name!r})")
+                        raise
+                    log(f"[{time.time() - t_start:5.0f} s] {t.name}: {seconds[t.name]:.0f} s "
+                        f"({len(results)} of {len(tasks)} tasks done)")
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+    return results, seconds
