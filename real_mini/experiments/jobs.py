@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 import time
+import warnings
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -65,9 +67,15 @@ def _timed(fn: Callable[..., Any], args: tuple, kwargs: dict) -> tuple[Any, floa
 def _start_worker(threads: int | None) -> None:
     if threads:
         torch.set_num_threads(threads)
-    # one progress bar per worker would interleave on one terminal; the parent logs each
-    # task instead (the trainer's per-epoch lines still print)
-    os.environ["TQDM_DISABLE"] = "1"
+    # the workers' progress bars would overwrite each other on one terminal: they go nowhere,
+    # the parent logs each finished task (the trainer's per-epoch lines, on stdout, still
+    # print, warnings still reach the terminal, and a task's error travels to the parent)
+    sys.stderr = open(os.devnull, "w")  # noqa: SIM115 (open for the worker's lifetime)
+    warnings.showwarning = _warn_to_terminal
+
+
+def _warn_to_terminal(message, category, filename, lineno, file=None, line=None) -> None:
+    sys.__stderr__.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
 def run_tasks(tasks: list[Task], jobs: int = 1, threads: int | None = None,

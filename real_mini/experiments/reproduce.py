@@ -20,7 +20,7 @@ import os
 import time
 from pathlib import Path
 
-from real_mini.data.formats import write_bytes_atomic
+from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.generate import generate_world
 from real_mini.data.taxonomy import get_split
 from real_mini.data.worlds import WORLDS, world_for_format
@@ -103,6 +103,24 @@ def reproduce_tasks(worlds: list[str], out: str, mode: str, data: str | None = N
     return scratch + started + loops + oseg_stages + il_train + il_stages
 
 
+def _with_training_times(oseg: dict, seconds: dict[str, float], out: str) -> dict:
+    """The OSeg result with the times of the tasks that trained its runs (its stage found them
+    trained), rewritten to ``<out>/oseg_<world>.json`` and ``.md``."""
+    world, trained = oseg["world"], {}
+    for name, sec in seconds.items():
+        run = name.removeprefix(f"train {world}/")
+        if run == name or run.startswith("il-"):
+            continue
+        key = {"closed": "train closed", "upper": "train upper"}.get(
+            run, "train open, further seeds" if "-seed" in run else "train open")
+        trained[key] = trained.get(key, 0.0) + sec
+    times = {**oseg["timings_s"], **{k: round(v, 1) for k, v in trained.items()}}
+    oseg = {**oseg, "timings_s": times}
+    write_json_atomic(Path(out) / f"oseg_{world}.json", oseg)
+    write_bytes_atomic(Path(out) / f"oseg_{world}.md", oseg_markdown(oseg).encode())
+    return oseg
+
+
 def reproduce(
     out: str = "results", mode: str = "quick", worlds: list[str] | None = None,
     data: str | None = None, format: str | None = None, device: str = "cpu",
@@ -128,7 +146,8 @@ def reproduce(
     parts = [f"# real-mini reproduce ({mode})", ""]
     timings = []
     for world in worlds:
-        oseg, il = results[f"oseg {world}"], results[f"il {world}"]
+        oseg = _with_training_times(results[f"oseg {world}"], seconds, out)
+        il = results[f"il {world}"]
         trained = [s for name, s in seconds.items() if name.startswith(f"train {world}/")]
         timings += [(f"{world} training ({len(trained)} runs)", sum(trained)),
                     (f"{world} OSeg evaluation and figures", seconds[f"oseg {world}"]),
