@@ -163,8 +163,9 @@ def reproduce(
     parts += ["### Time per stage", "", "| stage | seconds |", "|---|---|"]
     parts += [f"| {name} | {sec:.0f} |" for name, sec in timings]
     parts.append("")
-    side = (f", {jobs} tasks side by side at {threads or 'the default'} thread(s) each "
-            f"({sum(seconds.values()):.0f} s of task time)" if jobs > 1 else "")
+    each = f"{threads} thread{'s' if threads > 1 else ''}" if threads else "the default threads"
+    side = (f", {jobs} tasks side by side at {each} each ({sum(seconds.values()):.0f} s of "
+            "task time)" if jobs > 1 else "")
     parts.append(f"Total wall time: {wall:.0f} s on this machine{side}.")
     summary = "\n".join(parts) + "\n"
     write_bytes_atomic(Path(out) / "summary.md", summary.encode())
