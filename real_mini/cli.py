@@ -338,8 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--device", default="cpu")
     q.add_argument("--force", action="store_true", help="retrain runs whose config changed")
     q.add_argument("--jobs", type=int,
-                   help="runs side by side (default: 2 for --quick, at 1 thread each, so its "
-                        "numbers are the same at any --jobs; 1 for --full)")
+                   help="runs side by side. --quick: 2 by default, every run at 1 thread, so "
+                        "its numbers are the same at any --jobs. --full: 1 by default, at the "
+                        "machine's threads; more share the cores out and change its numbers")
     q.add_argument("--ship", metavar="DIR",
                    help="also ship M_c, M_o, the upper bound and the REAL IL models of each "
                    "world here (half precision) with their check metrics")
@@ -383,7 +384,8 @@ def main(argv: list[str] | None = None) -> int:
     except RealMiniError as e:
         if args.debug:
             raise
-        print(f"real-mini: error: {e}", file=sys.stderr)
+        notes = "".join(f" {n}" for n in getattr(e, "__notes__", []))
+        print(f"real-mini: error: {e}{notes}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("real-mini: interrupted (checkpoints so far are intact; use --resume)",

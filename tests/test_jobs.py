@@ -52,22 +52,55 @@ def test_the_graph_trains_every_run_after_the_run_it_starts_from(tmp_path):
     tasks = reproduce_tasks(["kitti", "nuscenes"], str(tmp_path), "probe",
                             protocol=_probe_protocol())
     check_graph(tasks)
+    assert not (tmp_path / "worlds").exists()  # building the graph generates nothing
     by_model = {str(Path(t.args[0].out) / "model.pt"): t.name for t in tasks
                 if t.name.startswith("train ")}
     for t in tasks:
-        if t.name.startswith("train ") and t.args[0].init:
-            assert t.needs == (by_model[t.args[0].init],)
+        if t.name.startswith("train "):
+            cfg = t.args[0]
+            world = t.name.split()[1].split("/")[0]
+            assert t.needs == ((by_model[cfg.init],) if cfg.init else (f"world {world}",))
+            assert cfg.runtime.threads == 1  # the protocol's, recorded with the run
     names = [t.name for t in tasks]
-    # the chain with the open-world loop first: its M_c and upper bound lead the list
-    assert names[:2] == ["train nuscenes/closed", "train nuscenes/upper"]
+    # the worlds, then the runs from scratch of the world with the loop (the longest chain)
+    assert names[:4] == ["world nuscenes", "world kitti", "train nuscenes/closed",
+                         "train nuscenes/upper"]
     assert names.index("loop nuscenes") < names.index("oseg nuscenes")
-    stages = {t.name: t for t in tasks if not t.name.startswith("train ")}
+    stages = {t.name: t for t in tasks if not t.name.startswith(("train ", "world "))}
     assert set(stages) == {"oseg kitti", "il kitti", "oseg nuscenes", "il nuscenes",
-                           "loop nuscenes"}
+                           "loop nuscenes", "loop result nuscenes"}
     assert stages["il nuscenes"].inputs == {"oseg": "oseg nuscenes"}
     assert "train nuscenes/il-seq-4" in stages["il nuscenes"].needs
     assert stages["loop nuscenes"].needs == ("train nuscenes/open-real",)
+    assert stages["loop result nuscenes"].inputs == {"rounds": "loop nuscenes",
+                                                      "il": "il nuscenes"}
     assert len(stages["oseg kitti"].needs) == 3  # M_c, the upper bound, M_o
+
+
+def test_the_full_protocols_stages_wait_for_every_run_they_evaluate(tmp_path):
+    """The full protocol's sweeps, ablations and further seeds are runs of the graph too, so
+    no stage trains a run itself while a worker might be training it."""
+    import dataclasses
+
+    from real_mini.experiments.incremental import REAL_ABLATIONS, il_runs
+    from real_mini.experiments.oseg import PROTOCOLS, oseg_runs
+    from real_mini.experiments.reproduce import reproduce_tasks
+
+    full = dataclasses.replace(PROTOCOLS["full"], sizes={"train": 3, "val": 2, "test": 2})
+    tasks = {t.name: t for t in reproduce_tasks(["kitti", "nuscenes"], str(tmp_path), "full",
+                                                protocol=full)}
+    check_graph(list(tasks.values()))
+    for world in ("kitti", "nuscenes"):
+        proto, root = full.for_world(world), tmp_path / "worlds" / world
+        opened = oseg_runs(world, root, tmp_path, proto)
+        ran = il_runs(world, root, tmp_path, proto, str(Path(opened["open:real"].out) /
+                                                        "model.pt"))
+        for stage, planned in ((f"oseg {world}", opened), (f"il {world}", ran)):
+            assert set(tasks[stage].needs) == {f"train {world}/{Path(c.out).name}"
+                                               for c in planned.values()}
+        assert all(name in ran for name in REAL_ABLATIONS)
+    assert any("lambda_syn" in name for name in tasks)  # Fig. 6's sweep points
+    assert "train kitti/open-real-seed2" in tasks["oseg kitti"].needs
 
 
 def _numbers(folder: Path) -> dict:
@@ -82,8 +115,14 @@ def _numbers(folder: Path) -> dict:
 
 
 def test_side_by_side_gives_the_numbers_of_one_after_the_other(tmp_path):
-    """At the protocol's fixed thread count, --jobs 2 trains and evaluates every model of the
-    nuScenes world's graph (M_c to the loop) to the same numbers as --jobs 1."""
+    """At the protocol's fixed thread count, the nuScenes world's whole graph (M_c to the loop)
+    trains and evaluates to the same numbers at --jobs 2, at --jobs 1, and as the experiment
+    functions called one after the other."""
+    import torch
+
+    from real_mini.experiments.incremental import run_il
+    from real_mini.experiments.open_world import run_open_world
+    from real_mini.experiments.oseg import run_oseg
     from real_mini.experiments.reproduce import reproduce
 
     proto = _probe_protocol()
@@ -91,7 +130,16 @@ def test_side_by_side_gives_the_numbers_of_one_after_the_other(tmp_path):
         summary = reproduce(str(tmp_path / f"jobs{jobs}"), "probe", ["nuscenes"], jobs=jobs,
                             protocol=proto)
         assert "open-world loop" in summary
-    one, two = _numbers(tmp_path / "jobs1"), _numbers(tmp_path / "jobs2")
+    before = torch.get_num_threads()
+    torch.set_num_threads(proto.threads)
+    try:
+        out = tmp_path / "chain"
+        oseg = run_oseg("nuscenes", out, "probe", protocol=proto, log=lambda *a: 0)
+        il = run_il(oseg, out, "probe", protocol=proto)
+        run_open_world(oseg, il, out, "probe", protocol=proto)
+    finally:
+        torch.set_num_threads(before)
+    one, two, chain = (_numbers(tmp_path / name) for name in ("jobs1", "jobs2", "chain"))
     assert sorted(one) == ["il_nuscenes.json", "open_world_nuscenes.json",
                            "oseg_nuscenes.json"]
-    assert one == two
+    assert one == two == chain

@@ -71,8 +71,8 @@ def il_runs(world: str, root: str | Path, out: str | Path, proto: Protocol, open
         return TrainConfig.from_dict(dict(
             stage="incremental", data=str(root), out=str(runs / name), world=world, init=init,
             step=step, epochs=epochs or proto.il_epochs, method=method, rc_lr_scale=scale,
-            batch_size=proto.batch_size, seed=proto.seed, device=device, lovasz=proto.lovasz,
-            **kw))
+            batch_size=proto.batch_size, seed=proto.seed, device=device, threads=proto.threads,
+            lovasz=proto.lovasz, **kw))
 
     planned = {method: cfg(f"il-{method}", open_real, n, method=method)
                for method in ("finetune", "feature", "lwf", "real")}

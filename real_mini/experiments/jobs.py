@@ -74,23 +74,50 @@ def _start_worker(threads: int | None) -> None:
     warnings.showwarning = _warn_to_terminal
 
 
-def _warn_to_terminal(message, category, filename, lineno, file=None, line=None) -> None:
+def _warn_to_terminal(message: Warning | str, category: type[Warning], filename: str,
+                      lineno: int, file: Any = None, line: str | None = None) -> None:
     sys.__stderr__.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Kill the workers now: an interrupted run resumes from its last epoch (``last.pt``).
+    Before Python 3.14 the pool has no public call for it."""
+    stop = getattr(pool, "terminate_workers", None)
+    if stop is not None:
+        stop()
+        return
+    for process in (getattr(pool, "_processes", None) or {}).values():
+        process.terminate()
 
 
 def run_tasks(tasks: list[Task], jobs: int = 1, threads: int | None = None,
               log: Callable[[str], Any] = print) -> tuple[dict[str, Any], dict[str, float]]:
     """Run every task, ``jobs`` at a time, each at ``threads`` torch threads (None: as set);
     returns the results and the seconds of each task by name. ``jobs=1`` runs them in this
-    process, in list order. A failing task stops the rest and raises its error."""
+    process, in list order. A failing task raises its error, named in a note, once the
+    tasks still running have finished (their runs are kept); an interrupt stops them at once.
+
+    With ``jobs > 1`` the workers are spawned: a script that calls this needs the
+    ``if __name__ == "__main__":`` guard.
+    """
     check_graph(tasks)
     if jobs < 1:
         raise ConfigError(f"jobs must be at least 1, not {jobs}")
     results: dict[str, Any] = {}
     seconds: dict[str, float] = {}
+    t_start = time.time()
 
     def call_args(t: Task) -> dict:
         return {**t.kwargs, **{k: results[v] for k, v in t.inputs.items()}}
+
+    def finished(t: Task, outcome: Callable[[], tuple[Any, float]]) -> None:
+        try:
+            results[t.name], seconds[t.name] = outcome()
+        except Exception as e:
+            e.add_note(f"(in the reproduce task {t.name!r})")
+            raise
+        log(f"[{time.time() - t_start:5.0f} s] {t.name}: {seconds[t.name]:.0f} s "
+            f"({len(results)} of {len(tasks)} tasks done)")
 
     if jobs == 1:
         before = torch.get_num_threads()
@@ -98,37 +125,39 @@ def run_tasks(tasks: list[Task], jobs: int = 1, threads: int | None = None,
             torch.set_num_threads(threads)
         try:
             for t in tasks:
-                results[t.name], seconds[t.name] = _timed(t.fn, t.args, call_args(t))
+                finished(t, lambda t=t: _timed(t.fn, t.args, call_args(t)))
         finally:
             torch.set_num_threads(before)
         return results, seconds
 
     waiting = list(tasks)
     running: dict[Future, Task] = {}
-    t_start = time.time()
     # spawn, not fork: a forked child of a process whose OpenMP pool is running can hang
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_start_worker, initargs=(threads,)) as pool:
-        try:
-            while waiting or running:
-                for t in [t for t in waiting if t.waits_for <= results.keys()]:
-                    if len(running) == jobs:
-                        break
-                    waiting.remove(t)
-                    running[pool.submit(_timed, t.fn, t.args, call_args(t))] = t
-                if not running:  # cannot happen after check_graph; never spin
-                    raise ConfigError(f"tasks {[t.name for t in waiting]} can never start")
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                for future in done:
-                    t = running.pop(future)
-                    try:
-                        results[t.name], seconds[t.name] = future.result()
-                    except BaseException as e:
-                        e.add_note(f"(in the reproduce task {t.name!r})")
-                        raise
-                    log(f"[{time.time() - t_start:5.0f} s] {t.name}: {seconds[t.name]:.0f} s "
-                        f"({len(results)} of {len(tasks)} tasks done)")
-        except BaseException:
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_start_worker, initargs=(threads,))
+    try:
+        while waiting or running:
+            for t in [t for t in waiting if t.waits_for <= results.keys()]:
+                if len(running) == jobs:
+                    break
+                waiting = [w for w in waiting if w is not t]
+                running[pool.submit(_timed, t.fn, t.args, call_args(t))] = t
+            if not running:  # cannot happen after check_graph; never spin
+                raise ConfigError(f"tasks {[t.name for t in waiting]} can never start")
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                t = running.pop(future)
+                try:
+                    finished(t, future.result)
+                except Exception:
+                    if running:
+                        still = ", ".join(r.name for r in running.values())
+                        log(f"{t.name} failed; waiting for {still} to finish (a finished run "
+                            "is reused by the next call)")
+                    raise
+    except KeyboardInterrupt:
+        _stop_workers(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     return results, seconds

@@ -67,11 +67,13 @@ def discovery_round(
 
 
 def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
-                   device: str = "cpu", force: bool = False) -> dict:
-    """The loop over every novel class of a world, next to the all-labels sequential run."""
+                   device: str = "cpu", force: bool = False,
+                   protocol: Protocol | None = None) -> dict:
+    """The loop over every novel class of a world, next to the all-labels sequential run;
+    ``protocol`` replaces the one ``mode`` names."""
     world = oseg["world"]
     rounds = open_world_rounds(world, oseg["data"], oseg["checkpoints"]["open-real"], out, mode,
-                               device, force)
+                               device, force, protocol)
     return write_open_world(world, rounds, il, out)
 
 
@@ -104,7 +106,7 @@ def open_world_rounds(world: str, data: str | Path, open_real: str, out: str | P
                           seed=proto.seed, lovasz=proto.lovasz,
                           syn=Synthesis(lambda_syn=proto.il_lambda_syn),
                           il=Incremental(step=k, novel_labels=str(label_file)),
-                          runtime=Runtime(device=device))
+                          runtime=Runtime(device=device, threads=proto.threads))
         init = str(train_or_reuse(cfg, force))
         model, _ = load_checkpoint(init, split=split)
         per_scan = closed_confusion(model, test, split, len(split.novel), device, per_scan=True)

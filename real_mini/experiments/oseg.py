@@ -202,7 +202,7 @@ def oseg_runs(world: str, root: str | Path, out: str | Path, proto: Protocol,
         return TrainConfig.from_dict({
             "stage": stage, "data": str(root), "out": str(runs / name), "world": world,
             "epochs": epochs, "batch_size": proto.batch_size, "seed": proto.seed,
-            "device": device, "lovasz": proto.lovasz, **kw})
+            "device": device, "threads": proto.threads, "lovasz": proto.lovasz, **kw})
 
     planned = {"closed": cfg("closed", "closed", proto.closed_epochs, init=closed_init)}
     if proto.upper:

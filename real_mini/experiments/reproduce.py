@@ -50,14 +50,17 @@ def has_loop(world: str, data: str | None = None) -> bool:
 
 
 def _train_tasks(world: str, planned: dict[str, TrainConfig], force: bool,
-                 by_model: dict[str, str]) -> list[Task]:
-    """One task per run; a run that starts from another's ``model.pt`` waits for it.
-    ``by_model`` maps each planned run's ``model.pt`` to its task, and grows with these."""
+                 by_model: dict[str, str], data_task: tuple[str, ...]) -> list[Task]:
+    """One task per run: a run from scratch waits for its world (``data_task``), a run that
+    starts from another's ``model.pt`` for that run. ``by_model`` maps each planned run's
+    ``model.pt`` to its task, and grows with these."""
     tasks = []
     for c in planned.values():
         name = f"train {world}/{Path(c.out).name}"
+        if c.init and c.init not in by_model:  # reproduce starts every run from one of its own
+            raise ConfigError(f"{name} starts from {c.init}, which no planned run trains")
         tasks.append(Task(name, train_or_reuse, (c, force),
-                          needs=(by_model[c.init],) if c.init in by_model else ()))
+                          needs=(by_model[c.init],) if c.init else data_task))
         by_model[str(Path(c.out) / "model.pt")] = name
     return tasks
 
@@ -65,26 +68,29 @@ def _train_tasks(world: str, planned: dict[str, TrainConfig], force: bool,
 def reproduce_tasks(worlds: list[str], out: str, mode: str, data: str | None = None,
                     device: str = "cpu", force: bool = False,
                     protocol: Protocol | None = None) -> list[Task]:
-    """The task graph of :func:`reproduce`, in priority order: the runs from scratch (M_c,
-    the upper bounds), then every run that starts from them, the open-world loop (the
-    longest chain) as soon as its M_o is there, and each world's stages after its runs.
-    ``protocol`` replaces the one ``mode`` names (``mode`` then only labels the results)."""
+    """The task graph of :func:`reproduce`, in priority order: generating the worlds, the
+    runs from scratch (M_c, the upper bounds; the world with the open-world loop, the longest
+    chain, first), the runs that start from them, the open-world loops, each world's OSeg
+    stage, the IL runs, the IL stages, and the loops' results beside Tab. 5. ``protocol``
+    replaces the one ``mode`` names (``mode`` then only labels the results)."""
     if protocol is None and mode not in PROTOCOLS:
         raise ConfigError(f"mode {mode!r} unknown; use quick or full")
     protocol = protocol or PROTOCOLS[mode]
-    order = sorted(worlds, key=lambda w: not has_loop(w, data))  # longest chains first
-    oseg_train, il_train, loops, oseg_stages, il_stages = [], [], [], [], []
+    order = sorted(worlds, key=lambda w: not has_loop(w, data))
+    made, oseg_train, il_train, loops, oseg_stages, il_stages, written = ([] for _ in range(7))
     by_model: dict[str, str] = {}
     for world in order:
         proto = protocol.for_world(world)
-        root = Path(data) if data else generate_world(world, Path(out) / "worlds" / world,
-                                                      proto.sizes, seed=proto.seed,
-                                                      force=force)
+        root, data_task = Path(data) if data else Path(out) / "worlds" / world, ()
+        if data is None:
+            made.append(Task(f"world {world}", generate_world, (world, str(root), proto.sizes),
+                             {"seed": proto.seed, "force": force, "progress": False}))
+            data_task = (made[-1].name,)
         opened = oseg_runs(world, root, out, proto, device)
-        oseg_train += _train_tasks(world, opened, force, by_model)
+        oseg_train += _train_tasks(world, opened, force, by_model, data_task)
         open_real = str(Path(opened["open:real"].out) / "model.pt")
         il_tasks = _train_tasks(world, il_runs(world, root, out, proto, open_real, device),
-                                force, by_model)
+                                force, by_model, data_task)
         il_train += il_tasks
         kw = {"device": device, "force": force, "protocol": protocol}
         oseg_stages.append(Task(f"oseg {world}", run_oseg, (world, out, mode),
@@ -98,14 +104,17 @@ def reproduce_tasks(worlds: list[str], out: str, mode: str, data: str | None = N
             loops.append(Task(f"loop {world}", open_world_rounds,
                               (world, str(root), open_real, out, mode), kw,
                               needs=(by_model[open_real],)))
-    scratch = [t for t in oseg_train if not t.needs]
-    started = [t for t in oseg_train if t.needs]
-    return scratch + started + loops + oseg_stages + il_train + il_stages
+            written.append(Task(f"loop result {world}", write_open_world, (world,),
+                                {"out": out},
+                                inputs={"rounds": f"loop {world}", "il": f"il {world}"}))
+    started = [t for t in oseg_train if t.needs and t.needs[0].startswith("train ")]
+    scratch = [t for t in oseg_train if not (t.needs and t.needs[0].startswith("train "))]
+    return made + scratch + started + loops + oseg_stages + il_train + il_stages + written
 
 
 def _with_training_times(oseg: dict, seconds: dict[str, float], out: str) -> dict:
-    """The OSeg result with the times of the tasks that trained its runs (its stage found them
-    trained), rewritten to ``<out>/oseg_<world>.json`` and ``.md``."""
+    """The OSeg result with the times of the tasks that made its world and trained its runs
+    (its stage found them done), rewritten to ``<out>/oseg_<world>.json`` and ``.md``."""
     world, trained = oseg["world"], {}
     for name, sec in seconds.items():
         run = name.removeprefix(f"train {world}/")
@@ -114,6 +123,8 @@ def _with_training_times(oseg: dict, seconds: dict[str, float], out: str) -> dic
         key = {"closed": "train closed", "upper": "train upper"}.get(
             run, "train open, further seeds" if "-seed" in run else "train open")
         trained[key] = trained.get(key, 0.0) + sec
+    if f"world {world}" in seconds:
+        trained["data"] = seconds[f"world {world}"]
     times = {**oseg["timings_s"], **{k: round(v, 1) for k, v in trained.items()}}
     oseg = {**oseg, "timings_s": times}
     write_json_atomic(Path(out) / f"oseg_{world}.json", oseg)
@@ -139,8 +150,11 @@ def reproduce(
     t0 = time.time()
     tasks = reproduce_tasks(worlds, out, mode, data, device, force, protocol)
     proto = protocol or PROTOCOLS[mode]
-    jobs = jobs or proto.jobs
-    threads = proto.threads or (max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else None)
+    jobs = proto.jobs if jobs is None else jobs
+    if jobs < 1:
+        raise ConfigError(f"--jobs must be at least 1, not {jobs}")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    threads = proto.threads or (max(1, (cores or 1) // jobs) if jobs > 1 else None)
     results, seconds = run_tasks(tasks, jobs, threads)
     wall = time.time() - t0
     parts = [f"# real-mini reproduce ({mode})", ""]
@@ -157,15 +171,14 @@ def reproduce(
         if ship_to and data is None:
             ship(shipped_models(oseg, il), world, ship_to, force=force)
         if f"loop {world}" in results:
-            loop = write_open_world(world, results[f"loop {world}"], il, out)
-            parts.append(open_world_markdown(loop, get_split(world)))
+            parts.append(open_world_markdown(results[f"loop result {world}"], get_split(world)))
             timings.append((f"{world} open-world loop", seconds[f"loop {world}"]))
     parts += ["### Time per stage", "", "| stage | seconds |", "|---|---|"]
     parts += [f"| {name} | {sec:.0f} |" for name, sec in timings]
     parts.append("")
-    each = f"{threads} thread{'s' if threads > 1 else ''}" if threads else "the default threads"
+    each = f"{threads} thread{'s' if (threads or 0) > 1 else ''}"
     side = (f", {jobs} tasks side by side at {each} each ({sum(seconds.values()):.0f} s of "
-            "task time)" if jobs > 1 else "")
+            "task time)" if jobs > 1 else f", one task at a time at {each}" if threads else "")
     parts.append(f"Total wall time: {wall:.0f} s on this machine{side}.")
     summary = "\n".join(parts) + "\n"
     write_bytes_atomic(Path(out) / "summary.md", summary.encode())

@@ -347,7 +347,8 @@ def train(cfg: TrainConfig, dataset: LidarDataset | None = None) -> Path:
         line = {"epoch": epoch + 1, "seconds": round(time.time() - t0, 2),
                 **{k: round(v, 5) for k, v in means.items()}}
         tqdm.write(f"[{cfg.stage}] epoch {epoch + 1}/{cfg.epochs} " +
-                   " ".join(f"{k}={v}" for k, v in line.items() if k != "epoch"))
+                   " ".join(f"{k}={v}" for k, v in line.items() if k != "epoch") +
+                   f" ({out})")  # which run: reproduce trains two side by side
         with open(out / "train_log.jsonl", "a") as fh:
             fh.write(json.dumps(line) + "\n")
         state = {**meta, "epoch": epoch + 1, "optimizer": opt.state_dict(),
