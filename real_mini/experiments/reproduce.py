@@ -87,7 +87,8 @@ def reproduce_tasks(worlds: list[str], out: str, mode: str, data: str | None = N
                              {"seed": proto.seed, "force": force, "progress": False}))
             data_task = (made[-1].name,)
         opened = oseg_runs(world, root, out, proto, device)
-        oseg_train += _train_tasks(world, opened, force, by_model, data_task)
+        oseg_tasks = _train_tasks(world, opened, force, by_model, data_task)
+        oseg_train += oseg_tasks
         open_real = str(Path(opened["open:real"].out) / "model.pt")
         il_tasks = _train_tasks(world, il_runs(world, root, out, proto, open_real, device),
                                 force, by_model, data_task)
@@ -95,8 +96,7 @@ def reproduce_tasks(worlds: list[str], out: str, mode: str, data: str | None = N
         kw = {"device": device, "force": force, "protocol": protocol}
         oseg_stages.append(Task(f"oseg {world}", run_oseg, (world, out, mode),
                                 {**kw, "data": data},
-                                needs=tuple(by_model[str(Path(c.out) / "model.pt")]
-                                            for c in opened.values())))
+                                needs=tuple(t.name for t in oseg_tasks)))
         il_stages.append(Task(f"il {world}", run_il, (), {**kw, "out": out, "mode": mode},
                               needs=tuple(t.name for t in il_tasks),
                               inputs={"oseg": f"oseg {world}"}))
@@ -107,8 +107,11 @@ def reproduce_tasks(worlds: list[str], out: str, mode: str, data: str | None = N
             written.append(Task(f"loop result {world}", write_open_world, (world,),
                                 {"out": out},
                                 inputs={"rounds": f"loop {world}", "il": f"il {world}"}))
-    started = [t for t in oseg_train if t.needs and t.needs[0].startswith("train ")]
-    scratch = [t for t in oseg_train if not (t.needs and t.needs[0].startswith("train "))]
+    def from_scratch(t: Task) -> bool:
+        return not any(n.startswith("train ") for n in t.needs)
+
+    scratch = [t for t in oseg_train if from_scratch(t)]
+    started = [t for t in oseg_train if not from_scratch(t)]
     return made + scratch + started + loops + oseg_stages + il_train + il_stages + written
 
 
