@@ -120,7 +120,10 @@ PROTOCOLS = {
                       # two tasks side by side at one thread each: 29 % less wall time than
                       # one after the other at two (docs/decisions.md, "quick protocol, jobs")
                       jobs=2, threads=1,
-                      per_world={"nuscenes": {"closed_epochs": 30, "upper_epochs": 30,
+                      # the KITTI world's Tab. 3 step 4 epochs (docs/decisions.md, "quick
+                      # protocol, KITTI-world IL epochs")
+                      per_world={"kitti": {"il_epochs": 4},
+                                 "nuscenes": {"closed_epochs": 30, "upper_epochs": 30,
                                               "open_epochs": 10, "il_sequential_epochs": 6}}),
     # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("more train
     # scans and steps for M_c", "IL schedule", "Lovász in the fine-tuning stages"); the

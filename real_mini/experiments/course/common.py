@@ -48,8 +48,8 @@ LIVE_RECIPES = {
     # within 3 points of M_c's (the quick protocol's rule; docs/decisions.md, "live models")
     "open": {"epochs": 8, "batch_size": 1, "lr": 1e-4},
     # notebook 5's IL step from the shipped M_o, at the quick protocol's rates: 6 epochs of the
-    # 8 tiny train scans, twice the quick run's 3, where REAL's val mIoU trailed Feature
-    # extraction's on both seeds probed (docs/decisions.md, "IL schedule")
+    # 8 tiny train scans; at 3, REAL's val mIoU trailed Feature extraction's on both seeds
+    # probed (docs/decisions.md, "IL schedule")
     "incremental": {"epochs": 6, "batch_size": 1, "seed": 0},
 }
 STAGE_NAMES = {"closed": "M_c, the closed-set model (Eq. 1)",
