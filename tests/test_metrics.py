@@ -12,6 +12,7 @@ from sklearn.metrics import confusion_matrix as sk_confusion
 
 from real_mini.evaluation.metrics import (
     bootstrap_miou,
+    bootstrap_open_set,
     confusion_matrix,
     iou_per_class,
     miou,
@@ -156,3 +157,88 @@ def test_a_paired_change_of_a_model_against_itself_is_exactly_zero():
     for key in ("miou", "miou_old", "miou_novel"):
         lo, hi = row["interval"][key]
         assert lo - 0.01 <= row[key] <= hi + 0.01  # rounded to 0.01
+
+
+def _score_scans(rng: np.random.Generator, n: int, size: int = 4000):
+    """n scans of labels (1 % to 5 % unknown) and two scores: a good one with many ties
+    (rounded to 0.01) and a weak continuous one."""
+    unknown, good, weak = [], [], []
+    for _ in range(n):
+        u = rng.random(size) < rng.uniform(0.01, 0.05)
+        unknown.append(u)
+        good.append(np.round(rng.normal(2.0 * u, 1.0), 2))
+        weak.append(rng.normal(0.5 * u, 1.0))
+    return unknown, [good, weak]
+
+
+def test_binned_open_set_curve_is_close_to_the_exact_one():
+    """With every scan drawn once, the binned AUPR / AUROC are those of open_set_metrics up
+    to the ties the levels add; with as many levels as points they are exact."""
+    unknown, scores = _score_scans(np.random.default_rng(0), 6)
+    ones = np.ones((1, 6))
+    for levels, tol in ((1024, 0.003), (24000, 1e-9)):
+        b = bootstrap_open_set(unknown, scores, counts=ones, levels=levels)
+        for m, sc in enumerate(scores):
+            exact = open_set_metrics(np.concatenate(unknown), np.concatenate(sc))
+            assert b["auroc"][0, m] == pytest.approx(exact["auroc"], abs=tol)
+            assert b["aupr"][0, m] == pytest.approx(exact["aupr"], abs=tol)
+
+
+def test_open_set_bootstrap_resamples_scans_like_the_miou_bootstrap():
+    """Resample b counts each scan as often as bootstrap_miou's draw b does: its metrics are
+    those of the split with each scan repeated that often; a draw without unknowns is NaN."""
+    rng = np.random.default_rng(1)
+    unknown, scores = _score_scans(rng, 5, 600)
+    unknown[0][:] = True  # every unknown point lies in scan 0, the only unknowns left
+    for u in unknown[1:]:
+        u[:] = False
+    b = bootstrap_open_set(unknown, scores, n_boot=40, seed=3, levels=10_000)
+    counts = np.random.default_rng(3).multinomial(5, np.full(5, 1 / 5), size=40)
+    assert (counts[:, 0] == 0).any() and (counts[:, 0] > 0).any()
+    for row, c in enumerate(counts):
+        if c[0] == 0:
+            assert np.isnan(b["aupr"][row]).all() and np.isnan(b["auroc"][row]).all()
+            continue
+        for m, sc in enumerate(scores):
+            u, v = (np.concatenate([np.tile(a[i], c[i]) for i in range(5)]) for a in (unknown, sc))
+            exact = open_set_metrics(u, v)
+            assert b["auroc"][row, m] == pytest.approx(exact["auroc"], abs=1e-9)
+            assert b["aupr"][row, m] == pytest.approx(exact["aupr"], abs=1e-9)
+
+
+def test_open_set_bootstrap_refuses_scores_that_do_not_match_the_scans():
+    unknown, (good, _) = _score_scans(np.random.default_rng(2), 3, 50)
+    with pytest.raises(ValueError, match="one array per scan"):
+        bootstrap_open_set(unknown, [good[:2]])
+    with pytest.raises(ValueError, match="one array per scan"):
+        bootstrap_open_set(unknown, [[good[0], good[1], good[2][:10]]])
+
+
+def test_table1_intervals_hold_the_rows_and_compare_real_with_the_best_baseline():
+    from real_mini.data.taxonomy import UNKNOWN
+    from real_mini.evaluation.evaluate import Collected, table1_intervals
+
+    unknown, (good, weak) = _score_scans(np.random.default_rng(4), 8, 2000)
+    sizes = np.array([len(u) for u in unknown])
+    target = np.where(np.concatenate(unknown), UNKNOWN, 1)
+    pred = np.ones_like(target)
+    collected = {m: Collected(target, pred, np.concatenate(sc), sizes)
+                 for m, sc in (("msp", weak), ("maxlogit", weak), ("real", good))}
+    collected["closed"] = Collected(target, pred, np.zeros(len(target)), sizes)
+    rows = {m: {k: 100 * v for k, v in open_set_metrics(target == UNKNOWN, c.score).items()}
+            for m, c in collected.items()}
+    out = table1_intervals(rows, collected)
+    assert set(out["rows"]) == {"msp", "maxlogit", "real"}  # the closed-set row has no score
+    for m, iv in out["rows"].items():
+        for k in ("aupr", "auroc"):
+            assert iv[k][0] <= rows[m][k] <= iv[k][1]
+    vs = out["real_vs_best"]
+    assert vs["baselines"] == ["msp", "maxlogit"]
+    assert vs["aupr_ratio"] == pytest.approx(rows["real"]["aupr"] / rows["msp"]["aupr"], abs=1e-3)
+    assert vs["aupr_ratio_interval"][0] > 1.0 and vs["auroc_margin_interval"][0] > 0
+    assert vs["auroc_margin_interval"][0] <= vs["auroc_margin"] <= vs["auroc_margin_interval"][1]
+    shifted = dict(collected, real=Collected(target[::-1], pred, collected["real"].score, sizes))
+    with pytest.raises(ValueError, match="same test points"):
+        table1_intervals(rows, shifted)
+    known = {m: Collected(np.ones_like(target), pred, c.score, sizes) for m, c in collected.items()}
+    assert table1_intervals(rows, known) == {}  # no unknown point: nothing to resample

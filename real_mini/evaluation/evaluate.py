@@ -25,6 +25,7 @@ from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
 from real_mini.evaluation.metrics import (
     TARGET_TPR,
     bootstrap_miou,
+    bootstrap_open_set,
     confusion_matrix,
     iou_per_class,
     miou,
@@ -274,6 +275,50 @@ def evaluate_methods(
             row["val"] = oseg_metrics(cv[method], split, method, threshold)
         results[method] = (row, ct[method])
     return results
+
+
+def table1_intervals(rows: dict[str, dict], collected: dict[str, Collected]) -> dict:
+    """Tab. 1's test AUPR and AUROC of every scored row with its 95 % interval over 1,000
+    scan resamples (:func:`~real_mini.evaluation.metrics.bootstrap_open_set`, seed 0, the
+    resamples of the IL tables), and REAL against the best baseline of M_c (MSP, MaxLogit,
+    MC-Dropout) on each resample: its AUPR ratio and AUROC margin, point (from ``rows``, Tab.
+    1's test rows) and paired interval. ``collected``: each method's test points with their
+    scan boundaries, the same points for every method. Empty where the split holds no unknown
+    point (every metric is undefined)."""
+    methods = [m for m in collected if SCORES[m].has_score]
+    if not methods:
+        return {}
+    first = collected[methods[0]]
+    if any(not np.array_equal(collected[m].target, first.target) for m in methods):
+        raise ValueError("Tab. 1's intervals need every method scored on the same test points")
+    if not (first.target == UNKNOWN).any():
+        return {}
+    unknown = [c.target == UNKNOWN for c in first.per_scan()]
+    samples = bootstrap_open_set(unknown, [[c.score for c in collected[m].per_scan()]
+                                           for m in methods])
+
+    def interval(values: np.ndarray) -> list[float]:
+        return [round(v, 2) for v in percentile_interval(values)]
+
+    out: dict = {"rows": {m: {k: interval(100 * samples[k][:, i]) for k in ("aupr", "auroc")}
+                          for i, m in enumerate(methods)}}
+    base = [i for i, m in enumerate(methods) if SCORES[m].model == "closed"]
+    if "real" in methods and base:
+        real, names = methods.index("real"), [methods[i] for i in base]
+        best = {k: max(rows[m][k] for m in names) for k in ("aupr", "auroc")}
+        # a resample without an unknown point is NaN for every score alike: left out
+        drawn = np.isfinite(samples["auroc"][:, real])
+        aupr, auroc = samples["aupr"][drawn], samples["auroc"][drawn]
+        with np.errstate(divide="ignore"):
+            ratio = aupr[:, real] / aupr[:, base].max(1)
+        margin = 100 * (auroc[:, real] - auroc[:, base].max(1))
+        out["real_vs_best"] = {
+            "baselines": names,
+            "aupr_ratio": round(rows["real"]["aupr"] / best["aupr"], 3),
+            "aupr_ratio_interval": [round(v, 3) for v in percentile_interval(ratio)],
+            "auroc_margin": round(rows["real"]["auroc"] - best["auroc"], 2),
+            "auroc_margin_interval": interval(margin)}
+    return out
 
 
 def table1_markdown(results: dict[str, dict[str, dict]]) -> str:

@@ -44,6 +44,13 @@ def miou(conf: np.ndarray, classes: list[int]) -> float:
     return float(np.nanmean(iou)) if np.isfinite(iou).any() else float("nan")
 
 
+def scan_draws(num_scans: int, n_boot: int = 1000, seed: int = 0) -> np.ndarray:
+    """(n_boot, S) multiplicities of each scan in each scan-bootstrap resample (S draws with
+    replacement); the same ``seed`` gives every caller the same resamples."""
+    rng = np.random.default_rng(seed)
+    return rng.multinomial(num_scans, np.full(num_scans, 1.0 / num_scans), size=n_boot)
+
+
 def bootstrap_miou(per_scan: list[np.ndarray], classes: list[int], n_boot: int = 1000,
                    seed: int = 0) -> np.ndarray:
     """(n_boot, M) mIoU over ``classes`` of M models under the same scan resamples.
@@ -56,10 +63,7 @@ def bootstrap_miou(per_scan: list[np.ndarray], classes: list[int], n_boot: int =
     NaN where no class is left.
     """
     stack = np.stack([np.asarray(c, np.int64) for c in per_scan])  # (M, S, K, K)
-    s = stack.shape[1]
-    rng = np.random.default_rng(seed)
-    counts = rng.multinomial(s, np.full(s, 1.0 / s), size=n_boot)  # (B, S) draw multiplicities
-    conf = np.einsum("bs,mskl->bmkl", counts, stack)  # (B, M, K, K)
+    conf = np.einsum("bs,mskl->bmkl", scan_draws(stack.shape[1], n_boot, seed), stack)
     idx = np.asarray(classes, dtype=np.intp)
     tp = conf[..., idx, idx].astype(np.float64)
     denom = conf.sum(-1)[..., idx] + conf.sum(-2)[..., idx] - tp
@@ -105,6 +109,56 @@ def open_set_metrics(is_unknown: np.ndarray, score: np.ndarray) -> dict[str, flo
     aupr_ap = float(np.sum(np.diff(np.r_[0.0, recall]) * precision))
     fpr95 = float(fpr[1:][np.searchsorted(tp / n_pos, TARGET_TPR, side="left")])
     return {"auroc": auroc, "aupr": aupr, "aupr_ap": aupr_ap, "fpr95": fpr95}
+
+
+def bootstrap_open_set(is_unknown: list[np.ndarray], scores: list[list[np.ndarray]],
+                       n_boot: int = 1000, seed: int = 0, levels: int = 1024,
+                       counts: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """(n_boot, M) AUPR and AUROC (in [0, 1]) of M unknown scores under the same scan
+    resamples as :func:`bootstrap_miou`, so a column difference is a paired comparison.
+
+    ``is_unknown[s]`` holds scan s's labelled points, ``scores[m][s]`` score m on them. A
+    resample scores millions of points, so each score is first cut into at most
+    ``2 * levels`` levels (bin edges at ``levels`` quantiles of the unknown points' scores
+    and as many of all points'), and the points of one level tie: then a resample costs a
+    product of (S,) counts with (S, levels) histograms instead of a sort. ``tests/
+    test_metrics.py`` checks the binned curve against :func:`open_set_metrics`. A resample
+    without an unknown point, or without a known one, is NaN. ``counts``, a (B, S) array of
+    scan multiplicities, replaces the resamples (all ones: the split itself).
+    """
+    sizes = np.array([len(t) for t in is_unknown])
+    if any(len(sc) != len(sizes) or any(len(a) != n for a, n in zip(sc, sizes, strict=True))
+           for sc in scores):
+        raise ValueError("every score needs one array per scan, as long as that scan's labels")
+    pos = np.concatenate(is_unknown).astype(bool)
+    scan = np.repeat(np.arange(len(sizes)), sizes)
+    if counts is None:
+        counts = scan_draws(len(sizes), n_boot, seed)
+    counts = np.asarray(counts, np.float64)  # (B, S)
+    n_boot = len(counts)
+    q = np.linspace(0.0, 1.0, levels + 1)[1:-1]
+    out = {"aupr": np.full((n_boot, len(scores)), np.nan),
+           "auroc": np.full((n_boot, len(scores)), np.nan)}
+    for m, sc in enumerate(scores):
+        score = np.concatenate(sc).astype(np.float64)
+        edges = np.unique(np.r_[np.quantile(score, q),
+                                np.quantile(score[pos], q) if pos.any() else []])
+        level = np.searchsorted(edges, score, side="left")  # 0 .. len(edges), ascending
+        n_levels = len(edges) + 1
+        flat = scan * n_levels + (n_levels - 1 - level)  # highest level first
+        hist = [np.bincount(flat[w], minlength=len(sizes) * n_levels)
+                .reshape(len(sizes), n_levels) for w in (pos, ~pos)]
+        tp, fp = (np.cumsum(counts @ h, axis=1) for h in hist)  # (B, L)
+        n_pos, n_neg = tp[:, -1:], fp[:, -1:]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            recall, fpr = tp / n_pos, fp / n_neg
+            precision = np.where(tp + fp > 0, tp / (tp + fp), 1.0)
+        zero = np.zeros((n_boot, 1))
+        auroc = np.trapezoid(np.c_[zero, recall], np.c_[zero, fpr], axis=1)
+        aupr = np.trapezoid(np.c_[zero + 1.0, precision], np.c_[zero, recall], axis=1)
+        ok = (n_pos[:, 0] > 0) & (n_neg[:, 0] > 0)
+        out["auroc"][ok, m], out["aupr"][ok, m] = auroc[ok], aupr[ok]
+    return out
 
 
 def pick_threshold(

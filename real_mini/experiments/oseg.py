@@ -27,6 +27,7 @@ from real_mini.evaluation.evaluate import (
     collect_methods,
     evaluate_methods,
     per_class_report,
+    table1_intervals,
 )
 from real_mini.evaluation.scores import SCORES, names_for
 from real_mini.experiments.comparison import (
@@ -302,6 +303,7 @@ def run_oseg(
         timings["evaluate, further seeds"] = time.time() - t0
 
     result = {"world": world, "mode": mode, "data": str(root), "seed": proto.seed, "table1": rows,
+              "table1_intervals": table1_intervals(rows, collected),
               "per_class": per_class_report(collected, split),
               "checkpoints": {"closed": str(closed), **({"upper": str(upper)} if upper else {}),
                               **{f"open-{k}": str(v) for k, v in open_ckpts.items()}},

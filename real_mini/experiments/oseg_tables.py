@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from real_mini.evaluation.evaluate import per_class_markdown, table1_markdown
+from real_mini.evaluation.scores import SCORES
 
 _METRIC_HEAD = "AUPR | AUROC | mIoU_old | val AUPR | val AUROC | val mIoU_old |"
 _METRIC_RULE = "---|---|---|---|---|---|"
@@ -41,6 +42,32 @@ def seed_spread_markdown(result: dict) -> str:
             f"the row above is seed {seeds[0]}), mean (lowest-highest): {cells}.")
 
 
+def intervals_markdown(result: dict) -> list[str]:
+    """Tab. 1's scan-bootstrap intervals (:func:`~real_mini.evaluation.evaluate.
+    table1_intervals`) as a table: each scored row, then REAL against the best baseline."""
+    iv, rows = result["table1_intervals"], result["table1"]
+    lines = ["| Method | test AUPR (95 % interval) | test AUROC (95 % interval) |",
+             "|---|---|---|"]
+    for m in (m for m in SCORES if m in iv["rows"]):  # Tab. 1's order (JSON sorts its keys)
+        (a0, a1), (r0, r1) = iv["rows"][m]["aupr"], iv["rows"][m]["auroc"]
+        lines.append(f"| {SCORES[m].display} | {rows[m]['aupr']:.1f} ({a0:.1f}-{a1:.1f}) | "
+                     f"{rows[m]['auroc']:.1f} ({r0:.1f}-{r1:.1f}) |")
+    vs = iv.get("real_vs_best")
+    if vs:
+        (lo, hi), (mlo, mhi) = vs["aupr_ratio_interval"], vs["auroc_margin_interval"]
+        lines.append(f"| REAL against the best baseline | {vs['aupr_ratio']:.1f}x "
+                     f"({lo:.1f}-{hi:.1f}x) | {vs['auroc_margin']:+.1f} ({mlo:+.1f} to "
+                     f"{mhi:+.1f}) |")
+    names = ", ".join(SCORES[m].display for m in vs["baselines"]) if vs else ""
+    lines += ["", "The interval of each number over 1,000 resamples of the test scans (scan "
+              "bootstrap, the resamples of the IL tables; for the resamples each score is cut "
+              "into about 2,000 levels). The last row compares REAL with the best of "
+              f"{names} on each resample (paired): its AUPR divided by theirs, its AUROC "
+              "minus theirs." if vs else
+              "", ""]
+    return lines
+
+
 def ablation_markdown(result: dict) -> str:
     """Tab. 2 (M_c, L_cal alone, L_cal + L_syn from the same M_c on the same scans) and
     plain vs ground-aware synthesis, test and val, from a :func:`run_oseg` result."""
@@ -66,6 +93,8 @@ def oseg_markdown(result: dict) -> str:
              "AUPR = trapezoid area under the PR curve (the authors' evaluation); AUPR (AP) = "
              "average precision. FPR95 = false-positive rate at 95 % TPR. The closed-set row "
              "has no unknown score (0, as in the paper).", ""]
+    if result.get("table1_intervals"):
+        lines += intervals_markdown(result)
     if result.get("variant_seeds", {}).get("real"):
         lines += [seed_spread_markdown(result), ""]
     if "per_class" in result:
