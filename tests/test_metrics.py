@@ -19,6 +19,7 @@ from real_mini.evaluation.metrics import (
     open_set_metrics,
     percentile_interval,
     pick_threshold,
+    scan_draws,
     unknown_prf,
 )
 
@@ -159,12 +160,13 @@ def test_a_paired_change_of_a_model_against_itself_is_exactly_zero():
         assert lo - 0.01 <= row[key] <= hi + 0.01  # rounded to 0.01
 
 
-def _score_scans(rng: np.random.Generator, n: int, size: int = 4000):
-    """n scans of labels (1 % to 5 % unknown) and two scores: a good one with many ties
-    (rounded to 0.01) and a weak continuous one."""
+def _score_scans(rng: np.random.Generator, n: int, size: int = 4000,
+                 share: tuple[float, float] = (0.01, 0.05)):
+    """n scans of labels (a ``share`` of them unknown) and two scores: a good one with many
+    ties (rounded to 0.01) and a weak continuous one."""
     unknown, good, weak = [], [], []
     for _ in range(n):
-        u = rng.random(size) < rng.uniform(0.01, 0.05)
+        u = rng.random(size) < rng.uniform(*share)
         unknown.append(u)
         good.append(np.round(rng.normal(2.0 * u, 1.0), 2))
         weak.append(rng.normal(0.5 * u, 1.0))
@@ -174,9 +176,11 @@ def _score_scans(rng: np.random.Generator, n: int, size: int = 4000):
 def test_binned_open_set_curve_is_close_to_the_exact_one():
     """With every scan drawn once, the binned AUPR / AUROC are those of open_set_metrics up
     to the ties the levels add; with as many levels as points they are exact."""
-    unknown, scores = _score_scans(np.random.default_rng(0), 6)
     ones = np.ones((1, 6))
-    for levels, tol in ((1024, 0.003), (24000, 1e-9)):
+    # few unknowns (each about its own level), then many unknowns to every level
+    for share, levels, tol in (((0.01, 0.05), 1024, 0.003), ((0.2, 0.4), 1024, 0.003),
+                               ((0.2, 0.4), 16, 0.03), ((0.01, 0.05), 24000, 1e-9)):
+        unknown, scores = _score_scans(np.random.default_rng(0), 6, share=share)
         b = bootstrap_open_set(unknown, scores, counts=ones, levels=levels)
         for m, sc in enumerate(scores):
             exact = open_set_metrics(np.concatenate(unknown), np.concatenate(sc))
@@ -193,7 +197,7 @@ def test_open_set_bootstrap_resamples_scans_like_the_miou_bootstrap():
     for u in unknown[1:]:
         u[:] = False
     b = bootstrap_open_set(unknown, scores, n_boot=40, seed=3, levels=10_000)
-    counts = np.random.default_rng(3).multinomial(5, np.full(5, 1 / 5), size=40)
+    counts = scan_draws(5, n_boot=40, seed=3)  # the draws of bootstrap_miou too
     assert (counts[:, 0] == 0).any() and (counts[:, 0] > 0).any()
     for row, c in enumerate(counts):
         if c[0] == 0:
@@ -212,6 +216,10 @@ def test_open_set_bootstrap_refuses_scores_that_do_not_match_the_scans():
         bootstrap_open_set(unknown, [good[:2]])
     with pytest.raises(ValueError, match="one array per scan"):
         bootstrap_open_set(unknown, [[good[0], good[1], good[2][:10]]])
+    with pytest.raises(ValueError, match="counts must be"):
+        bootstrap_open_set(unknown, [good], counts=np.ones((2, 4)))
+    with pytest.raises(ValueError, match="levels"):
+        bootstrap_open_set(unknown, [good], levels=1)
 
 
 def test_table1_intervals_hold_the_rows_and_compare_real_with_the_best_baseline():

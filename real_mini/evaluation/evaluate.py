@@ -281,10 +281,10 @@ def table1_intervals(rows: dict[str, dict], collected: dict[str, Collected]) -> 
     """Tab. 1's test AUPR and AUROC of every scored row with its 95 % interval over 1,000
     scan resamples (:func:`~real_mini.evaluation.metrics.bootstrap_open_set`, seed 0, the
     resamples of the IL tables), and REAL against the best baseline of M_c (MSP, MaxLogit,
-    MC-Dropout) on each resample: its AUPR ratio and AUROC margin, point (from ``rows``, Tab.
-    1's test rows) and paired interval. ``collected``: each method's test points with their
-    scan boundaries, the same points for every method. Empty where the split holds no unknown
-    point (every metric is undefined)."""
+    MC-Dropout; the best for each metric and on each resample): its AUPR ratio and AUROC
+    margin, point (from ``rows``, Tab. 1's exact test rows) and paired interval.
+    ``collected``: each method's test points with their scan boundaries, the same points for
+    every method. Empty where the split holds no unknown point (every metric is undefined)."""
     methods = [m for m in collected if SCORES[m].has_score]
     if not methods:
         return {}
@@ -306,11 +306,10 @@ def table1_intervals(rows: dict[str, dict], collected: dict[str, Collected]) -> 
     if "real" in methods and base:
         real, names = methods.index("real"), [methods[i] for i in base]
         best = {k: max(rows[m][k] for m in names) for k in ("aupr", "auroc")}
-        # a resample without an unknown point is NaN for every score alike: left out
-        drawn = np.isfinite(samples["auroc"][:, real])
-        aupr, auroc = samples["aupr"][drawn], samples["auroc"][drawn]
-        with np.errstate(divide="ignore"):
-            ratio = aupr[:, real] / aupr[:, base].max(1)
+        # NaN on a resample without an unknown point, for every score alike: the intervals
+        # are over the resamples that hold one
+        aupr, auroc = samples["aupr"], samples["auroc"]
+        ratio = aupr[:, real] / aupr[:, base].max(1)
         margin = 100 * (auroc[:, real] - auroc[:, base].max(1))
         out["real_vs_best"] = {
             "baselines": names,

@@ -119,17 +119,23 @@ def bootstrap_open_set(is_unknown: list[np.ndarray], scores: list[list[np.ndarra
 
     ``is_unknown[s]`` holds scan s's labelled points, ``scores[m][s]`` score m on them. A
     resample scores millions of points, so each score is first cut into at most
-    ``2 * levels`` levels (bin edges at ``levels`` quantiles of the unknown points' scores
-    and as many of all points'), and the points of one level tie: then a resample costs a
-    product of (S,) counts with (S, levels) histograms instead of a sort. ``tests/
-    test_metrics.py`` checks the binned curve against :func:`open_set_metrics`. A resample
-    without an unknown point, or without a known one, is NaN. ``counts``, a (B, S) array of
-    scan multiplicities, replaces the resamples (all ones: the split itself).
+    ``2 * levels - 1`` levels (bin edges at the ``levels - 1`` inner quantiles of the unknown
+    points' scores and as many of all points'), and the points of one level tie: a resample
+    then costs a product of its (S,) scan counts with (S, L) per-level histograms instead of
+    a sort. The binned curve is :func:`open_set_metrics` of the level index; ``tests/
+    test_metrics.py`` checks how close it is to the exact one. A resample without an unknown
+    point, or without a known one, is NaN. ``counts``, a (B, S) array of scan multiplicities,
+    replaces the ``n_boot`` resamples (all ones: the split itself).
     """
     sizes = np.array([len(t) for t in is_unknown])
     if any(len(sc) != len(sizes) or any(len(a) != n for a, n in zip(sc, sizes, strict=True))
            for sc in scores):
         raise ValueError("every score needs one array per scan, as long as that scan's labels")
+    if levels < 2:
+        raise ValueError(f"levels must be at least 2, not {levels}")
+    if counts is not None and (np.ndim(counts) != 2 or np.shape(counts)[1] != len(sizes)
+                               or np.min(counts) < 0):
+        raise ValueError(f"counts must be a (B, {len(sizes)}) array of scan multiplicities >= 0")
     pos = np.concatenate(is_unknown).astype(bool)
     scan = np.repeat(np.arange(len(sizes)), sizes)
     if counts is None:

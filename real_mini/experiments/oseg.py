@@ -289,6 +289,7 @@ def run_oseg(
                 rows[method], collected[method] = row, c
     for name in aliases:
         variants[name] = variants["real"]
+    intervals = table1_intervals(rows, collected)
     timings["evaluate"] = time.time() - t0
     t0 = time.time()
     recipe_seeds: dict[str, dict] = {}
@@ -303,7 +304,7 @@ def run_oseg(
         timings["evaluate, further seeds"] = time.time() - t0
 
     result = {"world": world, "mode": mode, "data": str(root), "seed": proto.seed, "table1": rows,
-              "table1_intervals": table1_intervals(rows, collected),
+              "table1_intervals": intervals,
               "per_class": per_class_report(collected, split),
               "checkpoints": {"closed": str(closed), **({"upper": str(upper)} if upper else {}),
                               **{f"open-{k}": str(v) for k, v in open_ckpts.items()}},

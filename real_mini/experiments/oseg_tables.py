@@ -52,20 +52,20 @@ def intervals_markdown(result: dict) -> list[str]:
         (a0, a1), (r0, r1) = iv["rows"][m]["aupr"], iv["rows"][m]["auroc"]
         lines.append(f"| {SCORES[m].display} | {rows[m]['aupr']:.1f} ({a0:.1f}-{a1:.1f}) | "
                      f"{rows[m]['auroc']:.1f} ({r0:.1f}-{r1:.1f}) |")
+    text = ("The interval of each number over 1,000 resamples of the test scans (scan "
+            "bootstrap, the resamples of the IL tables). For the resamples each score is cut "
+            "into about 2,000 levels whose points tie, so an interval can sit a little off the "
+            "exact number beside it.")
     vs = iv.get("real_vs_best")
     if vs:
         (lo, hi), (mlo, mhi) = vs["aupr_ratio_interval"], vs["auroc_margin_interval"]
         lines.append(f"| REAL against the best baseline | {vs['aupr_ratio']:.1f}x "
                      f"({lo:.1f}-{hi:.1f}x) | {vs['auroc_margin']:+.1f} ({mlo:+.1f} to "
                      f"{mhi:+.1f}) |")
-    names = ", ".join(SCORES[m].display for m in vs["baselines"]) if vs else ""
-    lines += ["", "The interval of each number over 1,000 resamples of the test scans (scan "
-              "bootstrap, the resamples of the IL tables; for the resamples each score is cut "
-              "into about 2,000 levels). The last row compares REAL with the best of "
-              f"{names} on each resample (paired): its AUPR divided by theirs, its AUROC "
-              "minus theirs." if vs else
-              "", ""]
-    return lines
+        names = ", ".join(SCORES[m].display for m in vs["baselines"])
+        text += (f" The last row compares REAL on each resample with the best of {names} "
+                 "for that metric (paired): its AUPR divided by theirs, its AUROC minus theirs.")
+    return lines + ["", text, ""]
 
 
 def ablation_markdown(result: dict) -> str:
