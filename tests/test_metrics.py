@@ -173,6 +173,12 @@ def _score_scans(rng: np.random.Generator, n: int, size: int = 4000,
     return unknown, [good, weak]
 
 
+def _flat(unknown: list[np.ndarray], scores: list[list[np.ndarray]]):
+    """The per-scan arrays of _score_scans in bootstrap_open_set's layout."""
+    return (np.concatenate(unknown), [np.concatenate(sc) for sc in scores],
+            np.array([len(u) for u in unknown]))
+
+
 def test_binned_open_set_curve_is_close_to_the_exact_one():
     """With every scan drawn once, the binned AUPR / AUROC are those of open_set_metrics up
     to the ties the levels add; with as many levels as points they are exact."""
@@ -181,7 +187,7 @@ def test_binned_open_set_curve_is_close_to_the_exact_one():
     for share, levels, tol in (((0.01, 0.05), 1024, 0.003), ((0.2, 0.4), 1024, 0.003),
                                ((0.2, 0.4), 16, 0.03), ((0.01, 0.05), 24000, 1e-9)):
         unknown, scores = _score_scans(np.random.default_rng(0), 6, share=share)
-        b = bootstrap_open_set(unknown, scores, counts=ones, levels=levels)
+        b = bootstrap_open_set(*_flat(unknown, scores), counts=ones, levels=levels)
         for m, sc in enumerate(scores):
             exact = open_set_metrics(np.concatenate(unknown), np.concatenate(sc))
             assert b["auroc"][0, m] == pytest.approx(exact["auroc"], abs=tol)
@@ -196,7 +202,7 @@ def test_open_set_bootstrap_resamples_scans_like_the_miou_bootstrap():
     unknown[0][:] = True  # every unknown point lies in scan 0, the only unknowns left
     for u in unknown[1:]:
         u[:] = False
-    b = bootstrap_open_set(unknown, scores, n_boot=40, seed=3, levels=10_000)
+    b = bootstrap_open_set(*_flat(unknown, scores), n_boot=40, seed=3, levels=10_000)
     counts = scan_draws(5, n_boot=40, seed=3)  # the draws of bootstrap_miou too
     assert (counts[:, 0] == 0).any() and (counts[:, 0] > 0).any()
     for row, c in enumerate(counts):
@@ -212,14 +218,15 @@ def test_open_set_bootstrap_resamples_scans_like_the_miou_bootstrap():
 
 def test_open_set_bootstrap_refuses_scores_that_do_not_match_the_scans():
     unknown, (good, _) = _score_scans(np.random.default_rng(2), 3, 50)
-    with pytest.raises(ValueError, match="one array per scan"):
-        bootstrap_open_set(unknown, [good[:2]])
-    with pytest.raises(ValueError, match="one array per scan"):
-        bootstrap_open_set(unknown, [[good[0], good[1], good[2][:10]]])
+    u, (g,), sizes = _flat(unknown, [good])
+    with pytest.raises(ValueError, match="one value per labelled point"):
+        bootstrap_open_set(u, [g[:-10]], sizes)  # a score shorter than the labels
+    with pytest.raises(ValueError, match="scan_sizes must add up"):
+        bootstrap_open_set(u, [g], sizes[:2])  # the sizes of two of the three scans
     with pytest.raises(ValueError, match="counts must be"):
-        bootstrap_open_set(unknown, [good], counts=np.ones((2, 4)))
+        bootstrap_open_set(u, [g], sizes, counts=np.ones((2, 4)))
     with pytest.raises(ValueError, match="levels"):
-        bootstrap_open_set(unknown, [good], levels=1)
+        bootstrap_open_set(u, [g], sizes, levels=1)
 
 
 def test_table1_intervals_hold_the_rows_and_compare_real_with_the_best_baseline():

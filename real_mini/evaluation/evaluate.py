@@ -293,9 +293,8 @@ def table1_intervals(rows: dict[str, dict], collected: dict[str, Collected]) -> 
         raise ValueError("Tab. 1's intervals need every method scored on the same test points")
     if not (first.target == UNKNOWN).any():
         return {}
-    unknown = [c.target == UNKNOWN for c in first.per_scan()]
-    samples = bootstrap_open_set(unknown, [[c.score for c in collected[m].per_scan()]
-                                           for m in methods])
+    samples = bootstrap_open_set(first.target == UNKNOWN, [collected[m].score for m in methods],
+                                 first.scan_sizes)
 
     def interval(values: np.ndarray) -> list[float]:
         return [round(v, 2) for v in percentile_interval(values)]

@@ -111,13 +111,15 @@ def open_set_metrics(is_unknown: np.ndarray, score: np.ndarray) -> dict[str, flo
     return {"auroc": auroc, "aupr": aupr, "aupr_ap": aupr_ap, "fpr95": fpr95}
 
 
-def bootstrap_open_set(is_unknown: list[np.ndarray], scores: list[list[np.ndarray]],
-                       n_boot: int = 1000, seed: int = 0, levels: int = 1024,
-                       counts: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def bootstrap_open_set(is_unknown: np.ndarray, scores: list[np.ndarray],
+                       scan_sizes: np.ndarray, n_boot: int = 1000, seed: int = 0,
+                       levels: int = 1024, counts: np.ndarray | None = None
+                       ) -> dict[str, np.ndarray]:
     """(n_boot, M) AUPR and AUROC (in [0, 1]) of M unknown scores under the same scan
     resamples as :func:`bootstrap_miou`, so a column difference is a paired comparison.
 
-    ``is_unknown[s]`` holds scan s's labelled points, ``scores[m][s]`` score m on them. A
+    ``is_unknown`` and each of ``scores`` hold the labelled points of S scans one after the
+    other, ``scan_sizes`` (S,) how many each scan has (a :class:`Collected`'s layout). A
     resample scores millions of points, so each score is first cut into at most
     ``2 * levels - 1`` levels (bin edges at the ``levels - 1`` inner quantiles of the unknown
     points' scores and as many of all points'), and the points of one level tie: a resample
@@ -127,16 +129,16 @@ def bootstrap_open_set(is_unknown: list[np.ndarray], scores: list[list[np.ndarra
     point, or without a known one, is NaN. ``counts``, a (B, S) array of scan multiplicities,
     replaces the ``n_boot`` resamples (all ones: the split itself).
     """
-    sizes = np.array([len(t) for t in is_unknown])
-    if any(len(sc) != len(sizes) or any(len(a) != n for a, n in zip(sc, sizes, strict=True))
-           for sc in scores):
-        raise ValueError("every score needs one array per scan, as long as that scan's labels")
+    pos = np.asarray(is_unknown, bool)
+    sizes = np.asarray(scan_sizes, np.int64)
+    if sizes.sum() != len(pos) or any(len(sc) != len(pos) for sc in scores):
+        raise ValueError(f"every score needs one value per labelled point ({len(pos)}), and "
+                         f"scan_sizes must add up to them ({sizes.sum()})")
     if levels < 2:
         raise ValueError(f"levels must be at least 2, not {levels}")
     if counts is not None and (np.ndim(counts) != 2 or np.shape(counts)[1] != len(sizes)
                                or np.min(counts) < 0):
         raise ValueError(f"counts must be a (B, {len(sizes)}) array of scan multiplicities >= 0")
-    pos = np.concatenate(is_unknown).astype(bool)
     scan = np.repeat(np.arange(len(sizes)), sizes)
     if counts is None:
         counts = scan_draws(len(sizes), n_boot, seed)
@@ -146,7 +148,7 @@ def bootstrap_open_set(is_unknown: list[np.ndarray], scores: list[list[np.ndarra
     out = {"aupr": np.full((n_boot, len(scores)), np.nan),
            "auroc": np.full((n_boot, len(scores)), np.nan)}
     for m, sc in enumerate(scores):
-        score = np.concatenate(sc).astype(np.float64)
+        score = np.asarray(sc, np.float64)
         edges = np.unique(np.r_[np.quantile(score, q),
                                 np.quantile(score[pos], q) if pos.any() else []])
         level = np.searchsorted(edges, score, side="left")  # 0 .. len(edges), ascending
