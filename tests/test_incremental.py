@@ -148,7 +148,8 @@ def test_sequential_two_steps_promote_one_rc_each(nus):
 
 
 def test_il_scores_of_per_scan_confusions_are_il_metrics_plus_intervals(nus):
-    from real_mini.evaluation.evaluate import closed_confusion, il_change, il_scores
+    from real_mini.evaluation.evaluate import closed_confusion, il_scores
+    from real_mini.evaluation.intervals import il_change
 
     root, _, m_o = nus
     model, _ = load_checkpoint(m_o)

@@ -145,7 +145,8 @@ def test_bootstrap_interval_holds_the_estimate_and_narrows_with_more_scans():
 
 def test_a_paired_change_of_a_model_against_itself_is_exactly_zero():
     from real_mini.data.taxonomy import get_split
-    from real_mini.evaluation.evaluate import il_change, il_scores
+    from real_mini.evaluation.evaluate import il_scores
+    from real_mini.evaluation.intervals import il_change
 
     split = get_split("kitti")
     k = 1 + split.num_old + 1
@@ -231,7 +232,8 @@ def test_open_set_bootstrap_refuses_scores_that_do_not_match_the_scans():
 
 def test_table1_intervals_hold_the_rows_and_compare_real_with_the_best_baseline():
     from real_mini.data.taxonomy import UNKNOWN
-    from real_mini.evaluation.evaluate import Collected, table1_intervals
+    from real_mini.evaluation.evaluate import Collected
+    from real_mini.evaluation.intervals import table1_intervals
 
     unknown, (good, weak) = _score_scans(np.random.default_rng(4), 8, 2000)
     sizes = np.array([len(u) for u in unknown])

@@ -27,14 +27,13 @@ from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import UNKNOWN, Split, get_split
 from real_mini.evaluation.evaluate import (
     closed_confusion,
-    format_change,
-    il_change,
     il_metrics,
     il_scores,
     pick_model_threshold,
     predict_open,
     predict_scan,
 )
+from real_mini.evaluation.intervals import format_change, il_change
 from real_mini.experiments.oseg import PROTOCOLS, Protocol, train_or_reuse
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png

@@ -30,12 +30,11 @@ from real_mini.evaluation.discovery import (
 )
 from real_mini.evaluation.evaluate import (
     closed_confusion,
-    format_change,
-    il_change,
     il_scores,
     pick_model_threshold,
     predict_scan,
 )
+from real_mini.evaluation.intervals import format_change, il_change
 from real_mini.experiments.oseg import PROTOCOLS, Protocol, train_or_reuse
 from real_mini.model.network import load_checkpoint
 from real_mini.training.config import Incremental, Runtime, Synthesis, TrainConfig

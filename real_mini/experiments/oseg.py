@@ -27,8 +27,8 @@ from real_mini.evaluation.evaluate import (
     collect_methods,
     evaluate_methods,
     per_class_report,
-    table1_intervals,
 )
+from real_mini.evaluation.intervals import table1_intervals
 from real_mini.evaluation.scores import SCORES, names_for
 from real_mini.experiments.comparison import (
     render_comparison,

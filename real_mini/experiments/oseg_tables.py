@@ -43,7 +43,7 @@ def seed_spread_markdown(result: dict) -> str:
 
 
 def intervals_markdown(result: dict) -> list[str]:
-    """Tab. 1's scan-bootstrap intervals (:func:`~real_mini.evaluation.evaluate.
+    """Tab. 1's scan-bootstrap intervals (:func:`~real_mini.evaluation.intervals.
     table1_intervals`) as a table: each scored row, then REAL against the best baseline."""
     iv, rows = result["table1_intervals"], result["table1"]
     lines = ["| Method | test AUPR (95 % interval) | test AUROC (95 % interval) |",
