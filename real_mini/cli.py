@@ -125,8 +125,19 @@ def _evaluate(a: argparse.Namespace) -> None:
         res = evaluate_il(a.data, a.world, a.out, a.incremental, a.max_scans, a.device, a.force)
         for path, row in res[a.world].items():
             t = row["test"]
-            print(f"{path}: step {row['step']} test mIoU {t['miou']:.1f} "
-                  f"novel {t['miou_novel']:.1f} old {t['miou_old']:.1f}")
+
+            def cell(key: str, t: dict = t) -> str:
+                lo_hi = t["interval"].get(key)
+                return f"{t[key]:.1f}" + (f" ({lo_hi[0]:.1f}-{lo_hi[1]:.1f})" if lo_hi else "")
+
+            share = row.get("novel_share")
+            print(f"{path}: step {row['step']} test mIoU {cell('miou')} novel "
+                  f"{cell('miou_novel')} old {cell('miou_old')}" + (
+                      f", mIoU_novel {share['share']:.0f} % of the upper bound's "
+                      f"({share['interval'][0]:.0f}-{share['interval'][1]:.0f} %)"
+                      if share else ""))
+        print(f"(95 % scan-bootstrap intervals in brackets; every number in "
+              f"{Path(a.out, 'il_metrics.json')})")
         return
     if not a.closed:
         raise ConfigError("evaluate needs --closed CHECKPOINT (OSeg) or --incremental CKPT...")
@@ -307,7 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="IL checkpoints (or the upper bound): mIoU_old / novel / all")
     e.add_argument("--open", help="M_o checkpoint (REAL)")
     e.add_argument("--upper", help="upper-bound checkpoint")
-    e.add_argument("--out", required=True, help="folder for metrics.json and table1.md")
+    e.add_argument("--out", required=True,
+                   help="folder for metrics.json, intervals.json and table1.md (OSeg) or "
+                   "il_metrics.json (--incremental)")
     e.add_argument("--max-scans", dest="max_scans", type=int)
     e.add_argument("--device", default="cpu")
     e.add_argument("--force", action="store_true")

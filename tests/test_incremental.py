@@ -185,16 +185,18 @@ def test_il_markdown_prints_test_intervals_and_tab5_changes_when_the_json_has_th
               "test": {**row(41.0), "change": {"miou": 1.04, "interval": [-0.5, 2.3]}}}
              for k in (1, 2, 3, 4)]
     md = il_markdown({"world": "nuscenes", "table": table, "pseudo_labels": {},
+                      "novel_share": {"real": {"share": 57.2, "interval": [48.4, 66.0]}},
                       "sequential": steps}, NUSCENES_SPLIT)
     assert ("| REAL | 30.0 | 15.0 | 31.0 | 40.0 (39.0-42.0) | 20.0 (19.0-22.0) "
             "| 41.0 (40.0-43.0) |") in md
     assert "Test cells in brackets" in md
     assert "REAL_2 +1.0 (-0.5 to +2.3)" in md
+    assert "share of the upper bound's" in md and "REAL 57 % (48-66 %)" in md
     table["real"]["test"].pop("interval")  # a result without intervals
     md = il_markdown({"world": "nuscenes", "table": {"real": table["real"]},
                       "pseudo_labels": {}}, NUSCENES_SPLIT)
     assert "| REAL | 30.0 | 15.0 | 31.0 | 40.0 | 20.0 | 41.0 |" in md
-    assert "brackets" not in md
+    assert "brackets" not in md and "share" not in md
 
 
 def test_first_step_keeps_m_o_weights_and_rc_layout(nus):
@@ -231,7 +233,7 @@ def test_incremental_view_labels_only_the_new_class(nus):
     assert set(np.unique(both)) <= {IGNORE, 13, 14}
 
 
-def test_evaluate_cli_writes_il_metrics(nus, tmp_path):
+def test_evaluate_cli_writes_il_metrics(nus, tmp_path, capsys):
     from real_mini.cli import main
 
     root, out, m_o = nus
@@ -241,6 +243,11 @@ def test_evaluate_cli_writes_il_metrics(nus, tmp_path):
     row = json.loads((tmp_path / "il_metrics.json").read_text())["nuscenes"][str(s1)]
     assert row["step"] == 1 and row["method"] == "real"
     assert {"miou_old", "miou_novel", "miou"} <= set(row["test"])
+    lo, hi = row["test"]["interval"]["miou_old"]
+    assert lo <= row["test"]["miou_old"] + 0.01 and row["test"]["miou_old"] <= hi + 0.01
+    assert "novel_share" not in row  # no upper bound among the checkpoints
+    printed = capsys.readouterr().out
+    assert f"old {row['test']['miou_old']:.1f} ({lo:.1f}-{hi:.1f})" in printed
 
 
 def _bn_stats(model):

@@ -161,6 +161,36 @@ def test_a_paired_change_of_a_model_against_itself_is_exactly_zero():
         assert lo - 0.01 <= row[key] <= hi + 0.01  # rounded to 0.01
 
 
+def test_il_share_is_the_paired_ratio_of_mean_novel_ious():
+    from real_mini.data.taxonomy import get_split
+    from real_mini.evaluation.intervals import il_share
+
+    split = get_split("kitti")
+    k = 1 + split.num_old + 1
+    novel = [k - 1]
+    rng = np.random.default_rng(4)
+    truth = [rng.integers(0, k, 400) for _ in range(8)]
+
+    def scans(right: float) -> np.ndarray:
+        return np.stack([confusion_matrix(t, np.where(rng.random(400) < right, t, 1), k)
+                         for t in truth])
+
+    upper, model = scans(0.9), scans(0.5)
+    share = il_share(upper, model, split)
+    assert share["share"] == pytest.approx(
+        100 * miou(model.sum(0), novel) / miou(upper.sum(0), novel), abs=0.05)
+    lo, hi = share["interval"]
+    assert lo < share["share"] < hi < 100
+    # against itself every resample gives exactly 1: the shared noise cancels
+    assert il_share(upper, upper, split) == {"share": 100.0, "interval": [100.0, 100.0]}
+    # an upper bound that gets no novel point right has no share to take
+    blind = upper.copy()
+    blind[:, k - 1, k - 1] = 0
+    assert il_share(blind, model, split) == {}
+    with pytest.raises(ValueError, match="same novel classes"):
+        il_share(upper, model[:, :-1, :-1], split)
+
+
 def _score_scans(rng: np.random.Generator, n: int, size: int = 4000,
                  share: tuple[float, float] = (0.01, 0.05)):
     """n scans of labels (a ``share`` of them unknown) and two scores: a good one with many
@@ -235,16 +265,25 @@ def test_table1_intervals_hold_the_rows_and_compare_real_with_the_best_baseline(
     from real_mini.evaluation.evaluate import Collected
     from real_mini.evaluation.intervals import table1_intervals
 
-    unknown, (good, weak) = _score_scans(np.random.default_rng(4), 8, 2000)
+    from real_mini.data.taxonomy import get_split
+    from real_mini.evaluation.evaluate import old_class_confusion
+
+    split = get_split("kitti")
+    rng = np.random.default_rng(4)
+    unknown, (good, weak) = _score_scans(rng, 8, 2000)
     sizes = np.array([len(u) for u in unknown])
-    target = np.where(np.concatenate(unknown), UNKNOWN, 1)
-    pred = np.ones_like(target)
+    target = np.where(np.concatenate(unknown), UNKNOWN, rng.integers(1, 3, sizes.sum()))
+    pred = np.where(rng.random(len(target)) < 0.7, target, 3)  # M_c: 70 % of points right
+    better = np.where(rng.random(len(target)) < 0.9, target, 3)  # M_o: 90 %
     collected = {m: Collected(target, pred, np.concatenate(sc), sizes)
-                 for m, sc in (("msp", weak), ("maxlogit", weak), ("real", good))}
+                 for m, sc in (("msp", weak), ("maxlogit", weak))}
+    collected["real"] = Collected(target, better, np.concatenate(good), sizes)
     collected["closed"] = Collected(target, pred, np.zeros(len(target)), sizes)
     rows = {m: {k: 100 * v for k, v in open_set_metrics(target == UNKNOWN, c.score).items()}
             for m, c in collected.items()}
-    out = table1_intervals(rows, collected)
+    for m, c in collected.items():
+        rows[m]["miou_old"] = 100 * miou(old_class_confusion(c, split), [1, 2, 3])
+    out = table1_intervals(rows, collected, split)
     assert set(out["rows"]) == {"msp", "maxlogit", "real"}  # the closed-set row has no score
     for m, iv in out["rows"].items():
         for k in ("aupr", "auroc"):
@@ -254,8 +293,16 @@ def test_table1_intervals_hold_the_rows_and_compare_real_with_the_best_baseline(
     assert vs["aupr_ratio"] == pytest.approx(rows["real"]["aupr"] / rows["msp"]["aupr"], abs=1e-3)
     assert vs["aupr_ratio_interval"][0] > 1.0 and vs["auroc_margin_interval"][0] > 0
     assert vs["auroc_margin_interval"][0] <= vs["auroc_margin"] <= vs["auroc_margin_interval"][1]
+    # mIoU_old: the exact number inside its interval, REAL's gain over M_c paired
+    for m in ("closed", "real"):
+        lo, hi = out["miou_old"][m]
+        assert lo <= rows[m]["miou_old"] <= hi
+    ch = out["real_vs_closed"]
+    assert ch["miou_old_change"] == pytest.approx(
+        rows["real"]["miou_old"] - rows["closed"]["miou_old"], abs=0.01)
+    assert 0 < ch["interval"][0] <= ch["miou_old_change"] <= ch["interval"][1]
     shifted = dict(collected, real=Collected(target[::-1], pred, collected["real"].score, sizes))
     with pytest.raises(ValueError, match="same test points"):
-        table1_intervals(rows, shifted)
+        table1_intervals(rows, shifted, split)
     known = {m: Collected(np.ones_like(target), pred, c.score, sizes) for m, c in collected.items()}
-    assert table1_intervals(rows, known) == {}  # no unknown point: nothing to resample
+    assert table1_intervals(rows, known, split) == {}  # no unknown point: nothing to resample

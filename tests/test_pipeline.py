@@ -50,6 +50,17 @@ def test_evaluate_writes_json_and_table(runs, tiny_world, capsys):
     # scored on the val scans, not a copy of the test row
     assert any(r["val"]["miou_old"] != r["miou_old"] for r in metrics.values())
     assert "| REAL |" in (out / "table1.md").read_text()
+    # Tab. 1's intervals: the tiny world's test scans hold novel points
+    intervals = json.loads((out / "intervals.json").read_text())["kitti"]
+    assert set(intervals["rows"]) == {"msp", "maxlogit", "mcdropout", "real"}
+    vs = intervals["real_vs_best"]
+    assert vs["aupr_ratio"] == pytest.approx(metrics["real"]["aupr"] / max(
+        metrics[m]["aupr"] for m in ("msp", "maxlogit", "mcdropout")), abs=1e-3)
+    assert set(intervals["miou_old"]) == {"closed", "real"}
+    assert intervals["real_vs_closed"]["miou_old_change"] == pytest.approx(
+        metrics["real"]["miou_old"] - metrics["closed"]["miou_old"], abs=0.01)
+    table = (out / "table1.md").read_text()
+    assert "REAL against the best baseline" in table and "REAL minus M_c" in table
     # results are never overwritten silently
     assert main(args) == 2
     assert "--force" in capsys.readouterr().err

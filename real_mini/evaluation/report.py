@@ -1,4 +1,5 @@
-"""``real-mini evaluate``: the Tab. 1 rows of a set of checkpoints, as JSON and Markdown."""
+"""``real-mini evaluate``: the Tab. 1 rows of a set of checkpoints with their scan-bootstrap
+intervals, or the IL rows of a set of IL checkpoints, as JSON (and Markdown for Tab. 1)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,14 @@ from real_mini.data.dataset import open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 from real_mini.data.taxonomy import get_split
 from real_mini.errors import ConfigError
-from real_mini.evaluation.evaluate import evaluate_methods, il_metrics, table1_markdown
+from real_mini.evaluation.evaluate import (
+    closed_confusion,
+    evaluate_methods,
+    il_metrics,
+    il_scores,
+    table1_markdown,
+)
+from real_mini.evaluation.intervals import il_share, intervals_markdown, table1_intervals
 from real_mini.evaluation.scores import names_for
 from real_mini.model.network import load_checkpoint
 
@@ -20,28 +28,37 @@ def evaluate_oseg(
 ) -> dict:
     """Evaluate M_c baselines, REAL (M_o) and the upper bound on the test split.
 
-    Thresholds λ_th come from the val split. Writes ``metrics.json`` and
-    ``table1.md`` into ``out``; refuses to overwrite them without ``force``.
+    Thresholds λ_th come from the val split; AUPR / AUROC get their 95 % scan-bootstrap
+    intervals and REAL its comparison with the best baseline (:func:`table1_intervals`; empty
+    where the test split holds no novel point). Writes ``metrics.json`` (the rows),
+    ``intervals.json`` and ``table1.md`` into ``out``; refuses to overwrite them without
+    ``force``.
     """
     out_dir = Path(out)
-    targets = [out_dir / "metrics.json", out_dir / "table1.md"]
+    targets = [out_dir / "metrics.json", out_dir / "table1.md", out_dir / "intervals.json"]
     if any(t.exists() for t in targets) and not force:
         raise ConfigError(f"{out_dir} already holds results; pass --force or choose another --out")
     split = get_split(world)
     val, test = open_dataset(data, "val"), open_dataset(data, "test")
     rows: dict[str, dict] = {}
+    collected = {}
     for kind, path in (("closed", closed), ("open", open_), ("upper", upper)):
         if not path:
             continue
         model, _ = load_checkpoint(path, split=split, stage=kind)
-        for method, (row, _) in evaluate_methods(model, val, test, split, names_for(kind),
+        for method, (row, c) in evaluate_methods(model, val, test, split, names_for(kind),
                                                  device, max_scans).items():
-            rows[method] = row
+            rows[method], collected[method] = row, c
+    intervals = table1_intervals(rows, collected, split)
     results = {world: rows}
     markdown = table1_markdown(results)
+    if intervals:
+        markdown += "\n" + "\n".join(intervals_markdown({"table1": rows,
+                                                          "table1_intervals": intervals}))
     write_json_atomic(targets[0], results)
+    write_json_atomic(targets[2], {world: intervals})
     write_bytes_atomic(targets[1], markdown.encode())
-    return {"results": results, "markdown": markdown}
+    return {"results": results, "intervals": intervals, "markdown": markdown}
 
 
 def evaluate_il(
@@ -50,21 +67,30 @@ def evaluate_il(
 ) -> dict:
     """IL metrics (Eq. 14) of incremental checkpoints on val and test: ``il_metrics.json``.
 
-    Each checkpoint is scored after the number of novel classes it knows.
+    Each checkpoint is scored after the number of novel classes it knows; its test means get
+    their 95 % scan-bootstrap intervals (``test.interval``). With an upper-bound checkpoint
+    among them, each checkpoint that knows every novel class also gets its test mIoU_novel as
+    a share of the upper bound's (:func:`il_share`, ``novel_share``).
     """
     target = Path(out) / "il_metrics.json"
     if target.exists() and not force:
         raise ConfigError(f"{target} exists; pass --force or choose another --out")
     split = get_split(world)
     val, test = open_dataset(data, "val"), open_dataset(data, "test")
-    rows = {}
+    rows, per_scan = {}, {}
     for path in checkpoints:
         model, payload = load_checkpoint(path, split=split)
         step = model.config.num_promoted if payload["stage"] != "upper" else len(split.novel)
+        per_scan[path] = closed_confusion(model, test, split, step, device, max_scans,
+                                          per_scan=True)
         rows[path] = {"stage": payload["stage"], "step": step,
                       "method": payload.get("train_config", {}).get("method"),
                       "val": il_metrics(model, val, split, step, device, max_scans),
-                      "test": il_metrics(model, test, split, step, device, max_scans)}
+                      "test": il_scores(per_scan[path], split, intervals=True)}
+    upper = [p for p, r in rows.items() if r["stage"] == "upper"]
+    for path, row in rows.items():
+        if upper and row["stage"] != "upper" and row["step"] == len(split.novel):
+            row["novel_share"] = il_share(per_scan[upper[0]], per_scan[path], split)
     result = {world: rows}
     write_json_atomic(target, result)
     return result

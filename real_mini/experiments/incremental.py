@@ -33,7 +33,7 @@ from real_mini.evaluation.evaluate import (
     predict_open,
     predict_scan,
 )
-from real_mini.evaluation.intervals import format_change, il_change
+from real_mini.evaluation.intervals import format_change, il_change, il_share
 from real_mini.experiments.oseg import PROTOCOLS, Protocol, train_or_reuse
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
@@ -112,6 +112,8 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
         if "pseudo_label_quality" in payload:
             pseudo[method] = payload["pseudo_label_quality"]
     result = {"world": world, "table": table, "pseudo_labels": pseudo,
+              "novel_share": {m: il_share(test_scans["upper"], test_scans[m], split)
+                              for m in table if m not in ("closed", "upper")},
               "checkpoints": paths}
 
     if n > 1:  # Tab. 5: one class per step, each from the previous model
@@ -215,6 +217,13 @@ def il_markdown(result: dict, split: Split) -> str:
                   "test scans (scan bootstrap), how far the split's objects let each number "
                   "move. Rows whose intervals do not overlap are ordered by this split; "
                   "overlapping ones may still be, as every row is scored on the same scans."]
+    shares = {m: s for m, s in result.get("novel_share", {}).items() if s}
+    if shares:
+        lines += ["", "Test mIoU_novel as a share of the upper bound's, with its 95 % paired "
+                  "interval (the ratio on each resample of the test scans): " + "; ".join(
+                      f"{METHOD_NAMES[m]} {s['share']:.0f} % ({s['interval'][0]:.0f}-"
+                      f"{s['interval'][1]:.0f} %)" for m in METHOD_NAMES if (s := shares.get(m)))
+                  + "."]
     lines += _class_set_note(table, split, "test")
     if result["pseudo_labels"]:
         lines += ["", "Pseudo labels on the training scans (share of labelled points that get a "

@@ -289,7 +289,7 @@ def run_oseg(
                 rows[method], collected[method] = row, c
     for name in aliases:
         variants[name] = variants["real"]
-    intervals = table1_intervals(rows, collected)
+    intervals = table1_intervals(rows, collected, split)
     timings["evaluate"] = time.time() - t0
     t0 = time.time()
     recipe_seeds: dict[str, dict] = {}

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from real_mini.evaluation.evaluate import per_class_markdown, table1_markdown
-from real_mini.evaluation.scores import SCORES
+from real_mini.evaluation.intervals import intervals_markdown
 
 _METRIC_HEAD = "AUPR | AUROC | mIoU_old | val AUPR | val AUROC | val mIoU_old |"
 _METRIC_RULE = "---|---|---|---|---|---|"
@@ -40,32 +40,6 @@ def seed_spread_markdown(result: dict) -> str:
         ("aupr", "AUPR"), ("auroc", "AUROC"), ("fpr95", "FPR95"), ("miou_old", "mIoU_old")))
     return (f"REAL over training seeds {', '.join(seeds)} (M_o trained again from the same M_c; "
             f"the row above is seed {seeds[0]}), mean (lowest-highest): {cells}.")
-
-
-def intervals_markdown(result: dict) -> list[str]:
-    """Tab. 1's scan-bootstrap intervals (:func:`~real_mini.evaluation.intervals.
-    table1_intervals`) as a table: each scored row, then REAL against the best baseline."""
-    iv, rows = result["table1_intervals"], result["table1"]
-    lines = ["| Method | test AUPR (95 % interval) | test AUROC (95 % interval) |",
-             "|---|---|---|"]
-    for m in (m for m in SCORES if m in iv["rows"]):  # Tab. 1's order (JSON sorts its keys)
-        (a0, a1), (r0, r1) = iv["rows"][m]["aupr"], iv["rows"][m]["auroc"]
-        lines.append(f"| {SCORES[m].display} | {rows[m]['aupr']:.1f} ({a0:.1f}-{a1:.1f}) | "
-                     f"{rows[m]['auroc']:.1f} ({r0:.1f}-{r1:.1f}) |")
-    text = ("The interval of each number over 1,000 resamples of the test scans (scan "
-            "bootstrap, the resamples of the IL tables). For the resamples each score is cut "
-            "into about 2,000 levels whose points tie, so an interval can sit a little off the "
-            "exact number beside it.")
-    vs = iv.get("real_vs_best")
-    if vs:
-        (lo, hi), (mlo, mhi) = vs["aupr_ratio_interval"], vs["auroc_margin_interval"]
-        lines.append(f"| REAL against the best baseline | {vs['aupr_ratio']:.1f}x "
-                     f"({lo:.1f}-{hi:.1f}x) | {vs['auroc_margin']:+.1f} ({mlo:+.1f} to "
-                     f"{mhi:+.1f}) |")
-        names = ", ".join(SCORES[m].display for m in vs["baselines"])
-        text += (f" The last row compares REAL on each resample with the best of {names} "
-                 "for that metric (paired): its AUPR divided by theirs, its AUROC minus theirs.")
-    return lines + ["", text, ""]
 
 
 def ablation_markdown(result: dict) -> str:
