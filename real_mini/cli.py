@@ -130,7 +130,7 @@ def _evaluate(a: argparse.Namespace) -> None:
                 lo_hi = t["interval"].get(key)
                 return f"{t[key]:.1f}" + (f" ({lo_hi[0]:.1f}-{lo_hi[1]:.1f})" if lo_hi else "")
 
-            share = row.get("novel_share")
+            share = row.get("share_of_upper")
             print(f"{path}: step {row['step']} test mIoU {cell('miou')} novel "
                   f"{cell('miou_novel')} old {cell('miou_old')}" + (
                       f", mIoU_novel {share['share']:.0f} % of the upper bound's "

@@ -185,7 +185,7 @@ def test_il_markdown_prints_test_intervals_and_tab5_changes_when_the_json_has_th
               "test": {**row(41.0), "change": {"miou": 1.04, "interval": [-0.5, 2.3]}}}
              for k in (1, 2, 3, 4)]
     md = il_markdown({"world": "nuscenes", "table": table, "pseudo_labels": {},
-                      "novel_share": {"real": {"share": 57.2, "interval": [48.4, 66.0]}},
+                      "share_of_upper": {"real": {"share": 57.2, "interval": [48.4, 66.0]}},
                       "sequential": steps}, NUSCENES_SPLIT)
     assert ("| REAL | 30.0 | 15.0 | 31.0 | 40.0 (39.0-42.0) | 20.0 (19.0-22.0) "
             "| 41.0 (40.0-43.0) |") in md
@@ -245,7 +245,7 @@ def test_evaluate_cli_writes_il_metrics(nus, tmp_path, capsys):
     assert {"miou_old", "miou_novel", "miou"} <= set(row["test"])
     lo, hi = row["test"]["interval"]["miou_old"]
     assert lo <= row["test"]["miou_old"] + 0.01 and row["test"]["miou_old"] <= hi + 0.01
-    assert "novel_share" not in row  # no upper bound among the checkpoints
+    assert "share_of_upper" not in row  # no upper bound among the checkpoints
     printed = capsys.readouterr().out
     assert f"old {row['test']['miou_old']:.1f} ({lo:.1f}-{hi:.1f})" in printed
 

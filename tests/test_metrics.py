@@ -261,12 +261,9 @@ def test_open_set_bootstrap_refuses_scores_that_do_not_match_the_scans():
 
 
 def test_table1_intervals_hold_the_rows_and_compare_real_with_the_best_baseline():
-    from real_mini.data.taxonomy import UNKNOWN
-    from real_mini.evaluation.evaluate import Collected
+    from real_mini.data.taxonomy import UNKNOWN, get_split
+    from real_mini.evaluation.evaluate import Collected, old_class_confusion
     from real_mini.evaluation.intervals import table1_intervals
-
-    from real_mini.data.taxonomy import get_split
-    from real_mini.evaluation.evaluate import old_class_confusion
 
     split = get_split("kitti")
     rng = np.random.default_rng(4)

@@ -70,7 +70,7 @@ def evaluate_il(
     Each checkpoint is scored after the number of novel classes it knows; its test means get
     their 95 % scan-bootstrap intervals (``test.interval``). With an upper-bound checkpoint
     among them, each checkpoint that knows every novel class also gets its test mIoU_novel as
-    a share of the upper bound's (:func:`il_share`, ``novel_share``).
+    a share of the upper bound's (:func:`il_share`, ``share_of_upper``).
     """
     target = Path(out) / "il_metrics.json"
     if target.exists() and not force:
@@ -90,7 +90,7 @@ def evaluate_il(
     upper = [p for p, r in rows.items() if r["stage"] == "upper"]
     for path, row in rows.items():
         if upper and row["stage"] != "upper" and row["step"] == len(split.novel):
-            row["novel_share"] = il_share(per_scan[upper[0]], per_scan[path], split)
+            row["share_of_upper"] = il_share(per_scan[upper[0]], per_scan[path], split)
     result = {world: rows}
     write_json_atomic(target, result)
     return result

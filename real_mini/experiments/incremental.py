@@ -112,7 +112,7 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
         if "pseudo_label_quality" in payload:
             pseudo[method] = payload["pseudo_label_quality"]
     result = {"world": world, "table": table, "pseudo_labels": pseudo,
-              "novel_share": {m: il_share(test_scans["upper"], test_scans[m], split)
+              "share_of_upper": {m: il_share(test_scans["upper"], test_scans[m], split)
                               for m in table if m not in ("closed", "upper")},
               "checkpoints": paths}
 
@@ -217,7 +217,7 @@ def il_markdown(result: dict, split: Split) -> str:
                   "test scans (scan bootstrap), how far the split's objects let each number "
                   "move. Rows whose intervals do not overlap are ordered by this split; "
                   "overlapping ones may still be, as every row is scored on the same scans."]
-    shares = {m: s for m, s in result.get("novel_share", {}).items() if s}
+    shares = {m: s for m, s in result.get("share_of_upper", {}).items() if s}
     if shares:
         lines += ["", "Test mIoU_novel as a share of the upper bound's, with its 95 % paired "
                   "interval (the ratio on each resample of the test scans): " + "; ".join(

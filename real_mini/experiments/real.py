@@ -190,6 +190,7 @@ def real_markdown(result: dict) -> str:
     tables = tables.replace(", kitti world", ", real scans").replace("test IoU", "val IoU")
     for word in ("AUPR (95", "AUROC (95", "scans (scan bootstrap"):  # Tab. 1's intervals
         tables = tables.replace(f"test {word}", f"val {word}")
+    tables = tables.replace("Test mIoU_old on the same", "Val mIoU_old on the same")
     tables = tables.rstrip().splitlines()
     # the stage times of a rerun that reused its runs are not what training took: the
     # training seconds from the runs' logs follow instead
