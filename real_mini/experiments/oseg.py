@@ -136,8 +136,11 @@ PROTOCOLS = {
                              "nuscenes": {"synthesis": "ground", "p_syn": 0.8}},
                      # one seed on the nuScenes world: it has no sweep whose noise the seeds
                      # would measure, its REAL margin (AUPR 17.5 against 4.4) is far above a
-                     # seed's, and the full protocol is already over its time budget
-                     per_world={"nuscenes": {"recipe_seeds": ()}}),
+                     # seed's, and the full protocol is already over its time budget; REAL's
+                     # IL steps there train their RCs at 30x the rate, for the four novel
+                     # classes in two epochs (docs/decisions.md, "full protocol, nuScenes-world
+                     # IL RC rate")
+                     per_world={"nuscenes": {"recipe_seeds": (), "il_rc_lr_scale": 30.0}}),
 }
 
 
