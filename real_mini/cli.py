@@ -122,22 +122,9 @@ def _evaluate(a: argparse.Namespace) -> None:
     from real_mini.evaluation.report import evaluate_il, evaluate_oseg
 
     if a.incremental:
-        res = evaluate_il(a.data, a.world, a.out, a.incremental, a.max_scans, a.device, a.force)
-        for path, row in res[a.world].items():
-            t = row["test"]
-
-            def cell(key: str, t: dict = t) -> str:
-                lo_hi = t["interval"].get(key)
-                return f"{t[key]:.1f}" + (f" ({lo_hi[0]:.1f}-{lo_hi[1]:.1f})" if lo_hi else "")
-
-            share = row.get("share_of_upper")
-            print(f"{path}: step {row['step']} test mIoU {cell('miou')} novel "
-                  f"{cell('miou_novel')} old {cell('miou_old')}" + (
-                      f", mIoU_novel {share['share']:.0f} % of the upper bound's "
-                      f"({share['interval'][0]:.0f}-{share['interval'][1]:.0f} %)"
-                      if share else ""))
-        print(f"(95 % scan-bootstrap intervals in brackets; every number in "
-              f"{Path(a.out, 'il_metrics.json')})")
+        evaluate_il(a.data, a.world, a.out, a.incremental, a.max_scans, a.device, a.force)
+        print(Path(a.out, "il_table.md").read_text())
+        print(f"(every number in {Path(a.out, 'il_metrics.json')})")
         return
     if not a.closed:
         raise ConfigError("evaluate needs --closed CHECKPOINT (OSeg) or --incremental CKPT...")

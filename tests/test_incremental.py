@@ -247,7 +247,9 @@ def test_evaluate_cli_writes_il_metrics(nus, tmp_path, capsys):
     assert lo <= row["test"]["miou_old"] + 0.01 and row["test"]["miou_old"] <= hi + 0.01
     assert "share_of_upper" not in row  # no upper bound among the checkpoints
     printed = capsys.readouterr().out
-    assert f"old {row['test']['miou_old']:.1f} ({lo:.1f}-{hi:.1f})" in printed
+    assert (tmp_path / "il_table.md").read_text() in printed
+    assert f"| {s1.name} | incremental | 1 | " in printed
+    assert f"| {row['test']['miou_old']:.1f} ({lo:.1f}-{hi:.1f}) | –" in printed  # no share
 
 
 def _bn_stats(model):

@@ -65,16 +65,18 @@ def evaluate_il(
     data: str, world: str, out: str, checkpoints: list[str], max_scans: int | None = None,
     device: str = "cpu", force: bool = False,
 ) -> dict:
-    """IL metrics (Eq. 14) of incremental checkpoints on val and test: ``il_metrics.json``.
+    """IL metrics (Eq. 14) of incremental checkpoints on val and test: ``il_metrics.json``
+    and the table ``il_table.md`` (:func:`il_rows_markdown`).
 
     Each checkpoint is scored after the number of novel classes it knows; its test means get
     their 95 % scan-bootstrap intervals (``test.interval``). With an upper-bound checkpoint
     among them, each checkpoint that knows every novel class also gets its test mIoU_novel as
     a share of the upper bound's (:func:`il_share`, ``share_of_upper``).
     """
-    target = Path(out) / "il_metrics.json"
-    if target.exists() and not force:
-        raise ConfigError(f"{target} exists; pass --force or choose another --out")
+    target, table = Path(out) / "il_metrics.json", Path(out) / "il_table.md"
+    if (target.exists() or table.exists()) and not force:
+        raise ConfigError(f"{target.parent} already holds IL results; pass --force or choose "
+                          "another --out")
     split = get_split(world)
     val, test = open_dataset(data, "val"), open_dataset(data, "test")
     rows, per_scan = {}, {}
@@ -93,4 +95,29 @@ def evaluate_il(
             row["share_of_upper"] = il_share(per_scan[upper[0]], per_scan[path], split)
     result = {world: rows}
     write_json_atomic(target, result)
+    write_bytes_atomic(table, il_rows_markdown(rows).encode())
     return result
+
+
+def il_rows_markdown(rows: dict[str, dict]) -> str:
+    """An :func:`evaluate_il` result's rows (one per checkpoint) as a Markdown table, the
+    test means with their 95 % intervals in brackets."""
+
+    def cell(r: dict, key: str) -> str:
+        value, lo_hi = r[key], r.get("interval", {}).get(key)
+        if value is None or value != value:  # NaN: no class of this mean is known / present
+            return "–"
+        return f"{value:.1f}" + (f" ({lo_hi[0]:.1f}-{lo_hi[1]:.1f})" if lo_hi else "")
+
+    lines = ["| Checkpoint | stage | novel classes known | val mIoU | val mIoU_novel | "
+             "val mIoU_old | test mIoU | test mIoU_novel | test mIoU_old | test mIoU_novel, "
+             "share of the upper bound's |", "|---|---|---|" + "---|" * 7]
+    for path, row in rows.items():
+        share = row.get("share_of_upper")
+        lines.append(f"| {Path(path).name} | {row['stage']} | {row['step']} | " + " | ".join(
+            cell(row[s], k) for s in ("val", "test") for k in ("miou", "miou_novel", "miou_old"))
+            + " | " + (f"{share['share']:.0f} % ({share['interval'][0]:.0f}-"
+                       f"{share['interval'][1]:.0f} %)" if share else "–") + " |")
+    return "\n".join(lines + ["", "Test cells in brackets: the 95 % interval over 1,000 "
+                              "resamples of the test scans (scan bootstrap); the share's "
+                              "interval is paired (the ratio on each resample)."]) + "\n"
