@@ -114,9 +114,9 @@ def format_change(change: dict, key: str = "miou") -> str:
 
 
 def intervals_markdown(result: dict) -> list[str]:
-    """Tab. 1's scan-bootstrap intervals (:func:`table1_intervals`) as Markdown table lines:
-    each scored row, then REAL against the best baseline. ``result`` holds ``table1`` (the
-    exact rows) and ``table1_intervals``."""
+    """Tab. 1's scan-bootstrap intervals (:func:`table1_intervals`) as Markdown lines: a table
+    of each scored row and REAL against the best baseline, then a line of the mIoU_old
+    intervals. ``result`` holds ``table1`` (the exact rows) and ``table1_intervals``."""
     iv, rows = result["table1_intervals"], result["table1"]
     lines = ["| Method | test AUPR (95 % interval) | test AUROC (95 % interval) |",
              "|---|---|---|"]
