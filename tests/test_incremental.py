@@ -191,7 +191,7 @@ def test_il_markdown_prints_test_intervals_and_tab5_changes_when_the_json_has_th
             "| 41.0 (40.0-43.0) |") in md
     assert "Test cells in brackets" in md
     assert "REAL_2 +1.0 (-0.5 to +2.3)" in md
-    assert "share of the upper bound's" in md and "REAL 57 % (48-66 %)" in md
+    assert "share of the upper bound's" in md and "REAL 57.2 % (48.4-66.0 %)" in md
     table["real"]["test"].pop("interval")  # a result without intervals
     md = il_markdown({"world": "nuscenes", "table": {"real": table["real"]},
                       "pseudo_labels": {}}, NUSCENES_SPLIT)

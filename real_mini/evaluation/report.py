@@ -116,8 +116,8 @@ def il_rows_markdown(rows: dict[str, dict]) -> str:
         share = row.get("share_of_upper")
         lines.append(f"| {Path(path).name} | {row['stage']} | {row['step']} | " + " | ".join(
             cell(row[s], k) for s in ("val", "test") for k in ("miou", "miou_novel", "miou_old"))
-            + " | " + (f"{share['share']:.0f} % ({share['interval'][0]:.0f}-"
-                       f"{share['interval'][1]:.0f} %)" if share else "–") + " |")
+            + " | " + (f"{share['share']:.1f} % ({share['interval'][0]:.1f}-"
+                       f"{share['interval'][1]:.1f} %)" if share else "–") + " |")
     return "\n".join(lines + ["", "Test cells in brackets: the 95 % interval over 1,000 "
                               "resamples of the test scans (scan bootstrap); the share's "
                               "interval is paired (the ratio on each resample)."]) + "\n"

@@ -221,8 +221,8 @@ def il_markdown(result: dict, split: Split) -> str:
     if shares:
         lines += ["", "Test mIoU_novel as a share of the upper bound's, with its 95 % paired "
                   "interval (the ratio on each resample of the test scans): " + "; ".join(
-                      f"{METHOD_NAMES[m]} {s['share']:.0f} % ({s['interval'][0]:.0f}-"
-                      f"{s['interval'][1]:.0f} %)" for m in METHOD_NAMES if (s := shares.get(m)))
+                      f"{METHOD_NAMES[m]} {s['share']:.1f} % ({s['interval'][0]:.1f}-"
+                      f"{s['interval'][1]:.1f} %)" for m in METHOD_NAMES if (s := shares.get(m)))
                   + "."]
     lines += _class_set_note(table, split, "test")
     if result["pseudo_labels"]:
