@@ -122,7 +122,11 @@ def _evaluate(a: argparse.Namespace) -> None:
     from real_mini.evaluation.report import evaluate_il, evaluate_oseg
 
     if a.incremental:
-        evaluate_il(a.data, a.world, a.out, a.incremental, a.max_scans, a.device, a.force)
+        if a.open:
+            raise ConfigError("--open scores Tab. 1; with --incremental pass IL checkpoints, "
+                              "M_c (--closed) and the upper bound (--upper)")
+        checkpoints = [*filter(None, [a.closed]), *a.incremental, *filter(None, [a.upper])]
+        evaluate_il(a.data, a.world, a.out, checkpoints, a.max_scans, a.device, a.force)
         print(Path(a.out, "il_table.md").read_text())
         print(f"(every number in {Path(a.out, 'il_metrics.json')})")
         return
@@ -302,12 +306,13 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--world", choices=worlds, default="kitti")
     e.add_argument("--closed", help="M_c checkpoint (closed, MSP, ...)")
     e.add_argument("--incremental", nargs="+", metavar="CKPT",
-                   help="IL checkpoints (or the upper bound): mIoU_old / novel / all")
+                   help="IL checkpoints: mIoU_old / novel / all with test intervals, and with "
+                   "--upper each one's mIoU_novel as a share of the upper bound's")
     e.add_argument("--open", help="M_o checkpoint (REAL)")
     e.add_argument("--upper", help="upper-bound checkpoint")
     e.add_argument("--out", required=True,
                    help="folder for metrics.json, intervals.json and table1.md (OSeg) or "
-                   "il_metrics.json (--incremental)")
+                   "il_metrics.json and il_table.md (--incremental)")
     e.add_argument("--max-scans", dest="max_scans", type=int)
     e.add_argument("--device", default="cpu")
     e.add_argument("--force", action="store_true")

@@ -248,7 +248,7 @@ def test_evaluate_cli_writes_il_metrics(nus, tmp_path, capsys):
     assert "share_of_upper" not in row  # no upper bound among the checkpoints
     printed = capsys.readouterr().out
     assert (tmp_path / "il_table.md").read_text() in printed
-    assert f"| {s1.name} | incremental | 1 | " in printed
+    assert f"| {s1} | incremental, real | 1 | " in printed
     assert f"| {row['test']['miou_old']:.1f} ({lo:.1f}-{hi:.1f}) | –" in printed  # no share
 
 

@@ -66,6 +66,38 @@ def test_evaluate_writes_json_and_table(runs, tiny_world, capsys):
     assert "--force" in capsys.readouterr().err
 
 
+def test_evaluate_incremental_gives_each_il_model_its_share_of_the_upper_bound(runs, tiny_world,
+                                                                           capsys):
+    from real_mini.data.taxonomy import get_split
+    from real_mini.evaluation.evaluate import closed_confusion
+    from real_mini.evaluation.intervals import il_share
+    from real_mini.model.network import load_checkpoint
+
+    common = ["--data", str(tiny_world), "--config", str(runs / "small.json"), "--epochs", "1"]
+    assert main(["train", "--stage", "upper", "--out", str(runs / "upper"), *common]) == 0
+    assert main(["train", "--stage", "incremental", "--out", str(runs / "il"), "--init",
+                 str(runs / "open" / "model.pt"), "--step", "1", *common]) == 0
+    il, upper, out = runs / "il" / "model.pt", runs / "upper" / "model.pt", runs / "il-eval"
+    args = ["evaluate", "--data", str(tiny_world), "--closed", str(runs / "closed" / "model.pt"),
+            "--incremental", str(il), "--upper", str(upper), "--out", str(out)]
+    assert main(args) == 0
+    rows = json.loads((out / "il_metrics.json").read_text())["kitti"]
+    assert [r["stage"] for r in rows.values()] == ["closed", "incremental", "upper"]
+    test = open_dataset(tiny_world, "test")
+    split = get_split("kitti")
+    per_scan = [closed_confusion(load_checkpoint(p)[0], test, split, 1, per_scan=True)
+                for p in (upper, il)]
+    assert rows[str(il)]["share_of_upper"] == il_share(*per_scan, split)
+    assert "share_of_upper" not in rows[str(upper)]  # nor in M_c's, which knows no novel class
+    assert "share_of_upper" not in rows[str(runs / "closed" / "model.pt")]
+    assert (out / "il_table.md").read_text() in capsys.readouterr().out
+    # --open belongs to Tab. 1, not to the IL table: refused, not ignored
+    assert main([*args[:-2], "--open", str(runs / "open" / "model.pt"), "--out",
+                 str(out / "x")]) == 2
+    assert "--open scores Tab. 1" in capsys.readouterr().err
+    assert not (out / "x").exists()
+
+
 def test_mc_dropout_scores_are_reproducible_and_leave_the_global_rng_alone(runs, tiny_world):
     import torch
 

@@ -28,11 +28,11 @@ def evaluate_oseg(
 ) -> dict:
     """Evaluate M_c baselines, REAL (M_o) and the upper bound on the test split.
 
-    Thresholds λ_th come from the val split; AUPR / AUROC get their 95 % scan-bootstrap
-    intervals and REAL its comparison with the best baseline (:func:`table1_intervals`; empty
-    where the test split holds no novel point). Writes ``metrics.json`` (the rows),
-    ``intervals.json`` and ``table1.md`` into ``out``; refuses to overwrite them without
-    ``force``.
+    Thresholds λ_th come from the val split; AUPR / AUROC and mIoU_old get their 95 %
+    scan-bootstrap intervals and REAL its comparison with the best baseline and with M_c
+    (:func:`table1_intervals`; empty where the test split holds no novel point). Writes
+    ``metrics.json`` (the rows), ``intervals.json`` and ``table1.md`` into ``out``; refuses to
+    overwrite them without ``force``.
     """
     out_dir = Path(out)
     targets = [out_dir / "metrics.json", out_dir / "table1.md", out_dir / "intervals.json"]
@@ -109,15 +109,17 @@ def il_rows_markdown(rows: dict[str, dict]) -> str:
             return "–"
         return f"{value:.1f}" + (f" ({lo_hi[0]:.1f}-{lo_hi[1]:.1f})" if lo_hi else "")
 
-    lines = ["| Checkpoint | stage | novel classes known | val mIoU | val mIoU_novel | "
+    lines = ["| Checkpoint | stage, method | novel classes known | val mIoU | val mIoU_novel | "
              "val mIoU_old | test mIoU | test mIoU_novel | test mIoU_old | test mIoU_novel, "
              "share of the upper bound's |", "|---|---|---|" + "---|" * 7]
     for path, row in rows.items():
         share = row.get("share_of_upper")
-        lines.append(f"| {Path(path).name} | {row['stage']} | {row['step']} | " + " | ".join(
+        kind = row["stage"] + (f", {row['method']}" if row["stage"] == "incremental" else "")
+        lines.append(f"| {path} | {kind} | {row['step']} | " + " | ".join(
             cell(row[s], k) for s in ("val", "test") for k in ("miou", "miou_novel", "miou_old"))
             + " | " + (f"{share['share']:.1f} % ({share['interval'][0]:.1f}-"
                        f"{share['interval'][1]:.1f} %)" if share else "–") + " |")
-    return "\n".join(lines + ["", "Test cells in brackets: the 95 % interval over 1,000 "
-                              "resamples of the test scans (scan bootstrap); the share's "
+    return "\n".join(lines + ["", "Each checkpoint is scored over the classes it knows (M_c: "
+                              "the old ones). Test cells in brackets: the 95 % interval over "
+                              "1,000 resamples of the test scans (scan bootstrap); the share's "
                               "interval is paired (the ratio on each resample)."]) + "\n"
