@@ -113,6 +113,19 @@ def format_change(change: dict, key: str = "miou") -> str:
     return f"{change[key]:+.1f} ({lo:+.1f} to {hi:+.1f})"
 
 
+def format_share(share: dict) -> str:
+    """An :func:`il_share` result as "76.6 % (71.4-81.3 %)"."""
+    lo, hi = share["interval"]
+    return f"{share['share']:.1f} % ({lo:.1f}-{hi:.1f} %)"
+
+
+def with_interval(row: dict, key: str) -> str:
+    """``row[key]`` to 0.1, with its bootstrap interval in brackets when ``row["interval"]``
+    holds one (:func:`~real_mini.evaluation.evaluate.il_scores`)."""
+    lo_hi = row.get("interval", {}).get(key)
+    return f"{row[key]:.1f}" + (f" ({lo_hi[0]:.1f}-{lo_hi[1]:.1f})" if lo_hi else "")
+
+
 def intervals_markdown(result: dict) -> list[str]:
     """Tab. 1's scan-bootstrap intervals (:func:`table1_intervals`) as Markdown lines: a table
     of each scored row and REAL against the best baseline, then a line of the mIoU_old

@@ -16,7 +16,13 @@ from real_mini.evaluation.evaluate import (
     il_scores,
     table1_markdown,
 )
-from real_mini.evaluation.intervals import il_share, intervals_markdown, table1_intervals
+from real_mini.evaluation.intervals import (
+    format_share,
+    il_share,
+    intervals_markdown,
+    table1_intervals,
+    with_interval,
+)
 from real_mini.evaluation.scores import names_for
 from real_mini.model.network import load_checkpoint
 
@@ -104,10 +110,9 @@ def il_rows_markdown(rows: dict[str, dict]) -> str:
     test means with their 95 % intervals in brackets."""
 
     def cell(r: dict, key: str) -> str:
-        value, lo_hi = r[key], r.get("interval", {}).get(key)
-        if value is None or value != value:  # NaN: no class of this mean is known / present
+        if r[key] is None or r[key] != r[key]:  # NaN: no class of this mean known / present
             return "–"
-        return f"{value:.1f}" + (f" ({lo_hi[0]:.1f}-{lo_hi[1]:.1f})" if lo_hi else "")
+        return with_interval(r, key)
 
     lines = ["| Checkpoint | stage, method | novel classes known | val mIoU | val mIoU_novel | "
              "val mIoU_old | test mIoU | test mIoU_novel | test mIoU_old | test mIoU_novel, "
@@ -117,8 +122,7 @@ def il_rows_markdown(rows: dict[str, dict]) -> str:
         kind = row["stage"] + (f", {row['method']}" if row["stage"] == "incremental" else "")
         lines.append(f"| {path} | {kind} | {row['step']} | " + " | ".join(
             cell(row[s], k) for s in ("val", "test") for k in ("miou", "miou_novel", "miou_old"))
-            + " | " + (f"{share['share']:.1f} % ({share['interval'][0]:.1f}-"
-                       f"{share['interval'][1]:.1f} %)" if share else "–") + " |")
+            + " | " + (format_share(share) if share else "–") + " |")
     return "\n".join(lines + ["", "Each checkpoint is scored over the classes it knows (M_c: "
                               "the old ones). Test cells in brackets: the 95 % interval over "
                               "1,000 resamples of the test scans (scan bootstrap); the share's "

@@ -33,7 +33,13 @@ from real_mini.evaluation.evaluate import (
     predict_open,
     predict_scan,
 )
-from real_mini.evaluation.intervals import format_change, il_change, il_share
+from real_mini.evaluation.intervals import (
+    format_change,
+    format_share,
+    il_change,
+    il_share,
+    with_interval,
+)
 from real_mini.experiments.oseg import PROTOCOLS, Protocol, train_or_reuse
 from real_mini.model.network import load_checkpoint
 from real_mini.rendering.figures import save_png
@@ -209,7 +215,7 @@ def il_markdown(result: dict, split: Split) -> str:
     # METHOD_NAMES order, not the dict's: a result read back from its JSON has sorted keys
     for method in (m for m in METHOD_NAMES if m in table):
         row = table[method]
-        cells = [_with_interval(row[s], k) for s in ("val", "test")
+        cells = [with_interval(row[s], k) for s in ("val", "test")
                  for k in ("miou", "miou_novel", "miou_old")]
         lines.append(f"| {METHOD_NAMES[method]} | " + " | ".join(cells) + " |")
     if any("interval" in table[m]["test"] for m in table):
@@ -221,8 +227,8 @@ def il_markdown(result: dict, split: Split) -> str:
     if shares:
         lines += ["", "Test mIoU_novel as a share of the upper bound's, with its 95 % paired "
                   "interval (the ratio on each resample of the test scans): " + "; ".join(
-                      f"{METHOD_NAMES[m]} {s['share']:.1f} % ({s['interval'][0]:.1f}-"
-                      f"{s['interval'][1]:.1f} %)" for m in METHOD_NAMES if (s := shares.get(m)))
+                      f"{METHOD_NAMES[m]} {format_share(shares[m])}"
+                      for m in METHOD_NAMES if m in shares)
                   + "."]
     lines += _class_set_note(table, split, "test")
     if result["pseudo_labels"]:
@@ -263,12 +269,6 @@ def il_markdown(result: dict, split: Split) -> str:
                           f"step {k}: coverage {100 * q['coverage']:.1f} %, accuracy "
                           f"{100 * q['accuracy']:.1f} %" for k, q in quality)]
     return "\n".join(lines) + "\n"
-
-
-def _with_interval(row: dict, key: str) -> str:
-    """``row[key]`` to 0.1, with its bootstrap interval in brackets when the row has one."""
-    lo_hi = row.get("interval", {}).get(key)
-    return f"{row[key]:.1f}" + (f" ({lo_hi[0]:.1f}-{lo_hi[1]:.1f})" if lo_hi else "")
 
 
 def _class_set_note(table: dict, split: Split, name: str) -> list[str]:
