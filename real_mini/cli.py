@@ -305,14 +305,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--data", required=True)
     e.add_argument("--world", choices=worlds, default="kitti")
     e.add_argument("--closed", help="M_c checkpoint (closed, MSP, ...)")
-    e.add_argument("--incremental", nargs="+", metavar="CKPT",
-                   help="IL checkpoints: mIoU_old / novel / all with test intervals, and with "
-                   "--upper each one's mIoU_novel as a share of the upper bound's")
+    e.add_argument("--incremental", nargs="+", metavar="CKPT", help="IL checkpoints (intervals)")
     e.add_argument("--open", help="M_o checkpoint (REAL)")
-    e.add_argument("--upper", help="upper-bound checkpoint")
-    e.add_argument("--out", required=True,
-                   help="folder for metrics.json, intervals.json and table1.md (OSeg) or "
-                   "il_metrics.json and il_table.md (--incremental)")
+    e.add_argument("--upper", help="upper-bound checkpoint (--incremental: their novel shares)")
+    e.add_argument("--out", required=True, help="folder for metrics.json, intervals.json, "
+                   "table1.md (il_metrics.json, il_table.md with --incremental)")
     e.add_argument("--max-scans", dest="max_scans", type=int)
     e.add_argument("--device", default="cpu")
     e.add_argument("--force", action="store_true")
