@@ -301,5 +301,17 @@ def test_table1_intervals_hold_the_rows_and_compare_real_with_the_best_baseline(
     shifted = dict(collected, real=Collected(target[::-1], pred, collected["real"].score, sizes))
     with pytest.raises(ValueError, match="same test points"):
         table1_intervals(rows, shifted, split)
+    # no unknown point: AUPR / AUROC are undefined, the old classes' intervals remain
     known = {m: Collected(np.ones_like(target), pred, c.score, sizes) for m, c in collected.items()}
-    assert table1_intervals(rows, known, split) == {}  # no unknown point: nothing to resample
+    known_rows = {m: dict(r, miou_old=100 * miou(old_class_confusion(known[m], split), [1, 2, 3]))
+                  for m, r in rows.items()}
+    out = table1_intervals(known_rows, known, split)
+    assert set(out) == {"miou_old", "real_vs_closed"}
+    for m in ("closed", "real"):
+        lo, hi = out["miou_old"][m]
+        assert lo <= known_rows[m]["miou_old"] <= hi
+    from real_mini.evaluation.intervals import intervals_markdown
+
+    md = intervals_markdown({"table1": known_rows, "table1_intervals": out}, "val")
+    assert "AUPR" not in "\n".join(md)
+    assert md[0].startswith("Val mIoU_old on 1,000 resamples of the val scans") and "M_c" in md[0]

@@ -89,8 +89,15 @@ def test_evaluate_incremental_gives_each_il_model_its_share_of_the_upper_bound(r
                 for p in (upper, il)]
     assert rows[str(il)]["share_of_upper"] == il_share(*per_scan, split)
     assert "share_of_upper" not in rows[str(upper)]  # nor in M_c's, which knows no novel class
-    assert "share_of_upper" not in rows[str(runs / "closed" / "model.pt")]
+    closed = rows[str(runs / "closed" / "model.pt")]
+    assert "share_of_upper" not in closed
+    # every row over the same classes, as Tab. 3: M_c knows no novel class, so its novel
+    # mIoU is 0 and its mIoU averages that 0 in, as run_il scores it
+    assert {r["scored_at"] for r in rows.values()} == {1} and closed["step"] == 0
+    assert closed["test"]["miou_novel"] == 0.0
+    assert closed["test"]["miou"] < closed["test"]["miou_old"]
     assert (out / "il_table.md").read_text() in capsys.readouterr().out
+    assert "old classes and the first novel one (" in (out / "il_table.md").read_text()
     # --open belongs to Tab. 1, not to the IL table: refused, not ignored
     assert main([*args[:-2], "--open", str(runs / "open" / "model.pt"), "--out",
                  str(out / "x")]) == 2
@@ -341,6 +348,13 @@ def test_ablation_tables_show_val_next_to_test_and_mark_missing_val():
     assert "| plain (paper) | 10.0 | 10.0 | 10.0 | 11.0 | 12.0 | 13.0 |" in md
     assert "| ground-aware | 20.0 | 20.0 | 20.0 | – | – | – |" in md
     assert "| lambda_cal | 0.5 | 30.0 | 30.0 | 30.0 | 31.0 | 32.0 | 33.0 |" in md
+    # a data set's result names its scans and split in every heading, a world's by default
+    assert "kitti world (test split)" in md and "### Fig. 6: sweeps, kitti world" in md
+    named = oseg_markdown({**result, "scene": "mini scans", "split_name": "val"})
+    assert "world" not in named and "test" not in named.lower()
+    assert named == oseg_markdown(result, split_name="val", scene="mini scans")
+    assert "### Tab. 1: open-set semantic segmentation, mini scans (val split)" in named
+    assert "### Tab. 2: ablation of L_cal and L_syn, mini scans" in named
 
 
 def test_per_class_table_scores_each_old_class_and_names_the_ones_below_the_goal():

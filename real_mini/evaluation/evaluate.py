@@ -196,12 +196,15 @@ def per_class_report(collected: dict, split: Split) -> dict[str, dict]:
             for m in PER_CLASS_MODELS if m in collected}
 
 
-def per_class_markdown(result: dict) -> list[str]:
-    """The per-class table of Tab. 1 and the old classes that miss the per-class goal."""
+def per_class_markdown(result: dict, split_name: str = "test",
+                       scene: str | None = None) -> list[str]:
+    """The per-class table of Tab. 1 and the old classes that miss the per-class goal;
+    ``split_name`` and ``scene`` (default: the result's world) name the scans scored."""
     per = result["per_class"]
     models = [m for m in PER_CLASS_MODELS if m in per]
     ref = per["closed"]
-    lines = [f"### Tab. 1 per class: test IoU of the old classes, {result['world']} world", "",
+    scene = scene or f"{result['world']} world"
+    lines = [f"### Tab. 1 per class: {split_name} IoU of the old classes, {scene}", "",
              "| class | share of old-class points | " + " | ".join(
                  f"{PER_CLASS_MODELS[m]} IoU" for m in models) + " | M_c: predicted as |",
              "|---|---|" + "---|" * len(models) + "---|"]

@@ -29,22 +29,40 @@ def table1_intervals(rows: dict[str, dict], collected: dict[str, Collected],
     mIoU_old of M_c, M_o and the upper bound on the same resamples (``miou_old``) and REAL's
     minus M_c's, paired (``real_vs_closed``): the goal that REAL keeps the old classes.
     ``collected``: each method's test points with their scan boundaries, the same points for
-    every method. Empty where the split holds no unknown point (every metric is undefined)."""
+    every method. Where the split holds no unknown point, AUPR and AUROC are undefined and
+    only the mIoU_old intervals are given."""
     methods = [m for m in collected if SCORES[m].has_score]
-    if not methods:
-        return {}
-    first = collected[methods[0]]
-    if any(not np.array_equal(collected[m].target, first.target) for m in methods):
+    first = next(iter(collected.values()), None)
+    if any(not np.array_equal(c.target, first.target) for c in collected.values()):
         raise ValueError("Tab. 1's intervals need every method scored on the same test points")
-    if not (first.target == UNKNOWN).any():
-        return {}
+    out: dict = {}
+    if methods and (first.target == UNKNOWN).any():
+        out.update(_open_set_intervals(rows, collected, methods))
+    models = [m for m in ("closed", "real", "upper") if m in collected]
+    if models:  # the old classes' confusions of each scan (MSP & co. are M_c's predictions)
+        old = bootstrap_miou([np.stack([old_class_confusion(c, split)
+                                        for c in collected[m].per_scan()]) for m in models],
+                             list(range(1, 1 + split.num_old)))
+        out["miou_old"] = {m: _interval(100 * old[:, i]) for i, m in enumerate(models)}
+        if {"closed", "real"} <= set(models):
+            change = old[:, models.index("real")] - old[:, models.index("closed")]
+            out["real_vs_closed"] = {
+                "miou_old_change": round(rows["real"]["miou_old"] - rows["closed"]["miou_old"], 2),
+                "interval": _interval(100 * change)}
+    return out
+
+
+def _interval(values: np.ndarray) -> list[float]:
+    return [round(v, 2) for v in percentile_interval(values)]
+
+
+def _open_set_intervals(rows: dict[str, dict], collected: dict[str, Collected],
+                        methods: list[str]) -> dict:
+    """The AUPR / AUROC part of :func:`table1_intervals`: ``rows`` and ``real_vs_best``."""
+    first = collected[methods[0]]
     samples = bootstrap_open_set(first.target == UNKNOWN, [collected[m].score for m in methods],
                                  first.scan_sizes)
-
-    def interval(values: np.ndarray) -> list[float]:
-        return [round(v, 2) for v in percentile_interval(values)]
-
-    out: dict = {"rows": {m: {k: interval(100 * samples[k][:, i]) for k in ("aupr", "auroc")}
+    out: dict = {"rows": {m: {k: _interval(100 * samples[k][:, i]) for k in ("aupr", "auroc")}
                           for i, m in enumerate(methods)}}
     base = [i for i, m in enumerate(methods) if SCORES[m].model == "closed"]
     if "real" in methods and base:
@@ -60,18 +78,7 @@ def table1_intervals(rows: dict[str, dict], collected: dict[str, Collected],
             "aupr_ratio": round(rows["real"]["aupr"] / best["aupr"], 3),
             "aupr_ratio_interval": [round(v, 3) for v in percentile_interval(ratio)],
             "auroc_margin": round(rows["real"]["auroc"] - best["auroc"], 2),
-            "auroc_margin_interval": interval(margin)}
-    models = [m for m in ("closed", "real", "upper") if m in collected]
-    if models:  # the old classes' confusions of each scan (MSP & co. are M_c's predictions)
-        old = bootstrap_miou([np.stack([old_class_confusion(c, split)
-                                        for c in collected[m].per_scan()]) for m in models],
-                             list(range(1, 1 + split.num_old)))
-        out["miou_old"] = {m: interval(100 * old[:, i]) for i, m in enumerate(models)}
-        if {"closed", "real"} <= set(models):
-            change = old[:, models.index("real")] - old[:, models.index("closed")]
-            out["real_vs_closed"] = {
-                "miou_old_change": round(rows["real"]["miou_old"] - rows["closed"]["miou_old"], 2),
-                "interval": interval(100 * change)}
+            "auroc_margin_interval": _interval(margin)}
     return out
 
 
@@ -126,37 +133,43 @@ def with_interval(row: dict, key: str) -> str:
     return f"{row[key]:.1f}" + (f" ({lo_hi[0]:.1f}-{lo_hi[1]:.1f})" if lo_hi else "")
 
 
-def intervals_markdown(result: dict) -> list[str]:
+def intervals_markdown(result: dict, split_name: str = "test") -> list[str]:
     """Tab. 1's scan-bootstrap intervals (:func:`table1_intervals`) as Markdown lines: a table
     of each scored row and REAL against the best baseline, then a line of the mIoU_old
-    intervals. ``result`` holds ``table1`` (the exact rows) and ``table1_intervals``."""
+    intervals. ``result`` holds ``table1`` (the exact rows) and ``table1_intervals``;
+    ``split_name`` names the scans they resample."""
     iv, rows = result["table1_intervals"], result["table1"]
-    lines = ["| Method | test AUPR (95 % interval) | test AUROC (95 % interval) |",
-             "|---|---|---|"]
-    for m in (m for m in SCORES if m in iv["rows"]):  # Tab. 1's order (JSON sorts its keys)
-        (a0, a1), (r0, r1) = iv["rows"][m]["aupr"], iv["rows"][m]["auroc"]
-        lines.append(f"| {SCORES[m].display} | {rows[m]['aupr']:.1f} ({a0:.1f}-{a1:.1f}) | "
-                     f"{rows[m]['auroc']:.1f} ({r0:.1f}-{r1:.1f}) |")
-    text = ("The interval of each number over 1,000 resamples of the test scans (scan "
-            "bootstrap, the resamples of the IL tables). For the resamples each score is cut "
-            "into about 2,000 levels whose points tie, so an interval can sit a little off the "
-            "exact number beside it.")
-    vs = iv.get("real_vs_best")
-    if vs:
-        (lo, hi), (mlo, mhi) = vs["aupr_ratio_interval"], vs["auroc_margin_interval"]
-        lines.append(f"| REAL against the best baseline | {vs['aupr_ratio']:.1f}x "
-                     f"({lo:.1f}-{hi:.1f}x) | {vs['auroc_margin']:+.1f} ({mlo:+.1f} to "
-                     f"{mhi:+.1f}) |")
-        names = ", ".join(SCORES[m].display for m in vs["baselines"])
-        text += (f" The last row compares REAL on each resample with the best of {names} "
-                 "for that metric (paired): its AUPR divided by theirs, its AUROC minus theirs.")
-    lines += ["", text, ""]
+    lines = []
+    resamples = (f"1,000 resamples of the {split_name} scans (scan bootstrap, the resamples of "
+                 "the IL tables)")
+    if iv.get("rows"):
+        lines += [f"| Method | {split_name} AUPR (95 % interval) | {split_name} AUROC (95 % "
+                  "interval) |", "|---|---|---|"]
+        for m in (m for m in SCORES if m in iv["rows"]):  # Tab. 1's order (JSON sorts keys)
+            (a0, a1), (r0, r1) = iv["rows"][m]["aupr"], iv["rows"][m]["auroc"]
+            lines.append(f"| {SCORES[m].display} | {rows[m]['aupr']:.1f} ({a0:.1f}-{a1:.1f}) | "
+                         f"{rows[m]['auroc']:.1f} ({r0:.1f}-{r1:.1f}) |")
+        text = (f"The interval of each number over {resamples}. For the resamples each score "
+                "is cut into about 2,000 levels whose points tie, so an interval can sit a "
+                "little off the exact number beside it.")
+        vs = iv.get("real_vs_best")
+        if vs:
+            (lo, hi), (mlo, mhi) = vs["aupr_ratio_interval"], vs["auroc_margin_interval"]
+            lines.append(f"| REAL against the best baseline | {vs['aupr_ratio']:.1f}x "
+                         f"({lo:.1f}-{hi:.1f}x) | {vs['auroc_margin']:+.1f} ({mlo:+.1f} to "
+                         f"{mhi:+.1f}) |")
+            names = ", ".join(SCORES[m].display for m in vs["baselines"])
+            text += (f" The last row compares REAL on each resample with the best of {names} "
+                     "for that metric (paired): its AUPR divided by theirs, its AUROC minus "
+                     "theirs.")
+        lines += ["", text, ""]
     if iv.get("miou_old"):
         names = {"closed": "M_c", "real": "REAL (M_o)", "upper": "the upper bound"}
         cells = [f"{names[m]} {rows[m]['miou_old']:.1f} ({lo:.1f}-{hi:.1f})"
                  for m, (lo, hi) in iv["miou_old"].items()]
         ch = iv.get("real_vs_closed")
-        lines += ["Test mIoU_old on the same resamples: " + ", ".join(cells) + (
+        over = "the same resamples" if iv.get("rows") else resamples
+        lines += [f"{split_name.capitalize()} mIoU_old on {over}: " + ", ".join(cells) + (
             f"; REAL minus M_c {ch['miou_old_change']:+.1f} ({ch['interval'][0]:+.1f} to "
             f"{ch['interval'][1]:+.1f}, paired)" if ch else "") + ".", ""]
     return lines

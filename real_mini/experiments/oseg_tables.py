@@ -42,17 +42,18 @@ def seed_spread_markdown(result: dict) -> str:
             f"the row above is seed {seeds[0]}), mean (lowest-highest): {cells}.")
 
 
-def ablation_markdown(result: dict) -> str:
+def ablation_markdown(result: dict, scene: str | None = None) -> str:
     """Tab. 2 (M_c, L_cal alone, L_cal + L_syn from the same M_c on the same scans) and
     plain vs ground-aware synthesis, test and val, from a :func:`run_oseg` result."""
-    world, rows, variants = result["world"], result["table1"], result["variants"]
-    lines = [f"### Tab. 2: ablation of L_cal and L_syn, {world} world", "",
+    rows, variants = result["table1"], result["variants"]
+    scene = scene or f"{result['world']} world"
+    lines = [f"### Tab. 2: ablation of L_cal and L_syn, {scene}", "",
              "| Row | L_cal | L_syn | " + _METRIC_HEAD, "|---|---|---|" + _METRIC_RULE]
     for i, (name, a, b) in enumerate((("closed", "✗", "✗"), ("lcal_only", "✓", "✗"),
                                       ("real", "✓", "✓")), 1):
         r = rows["closed"] if name == "closed" else variants[name]
         lines.append(f"| {i} | {a} | {b} | {_metric_cells(r)}")
-    lines += ["", f"### Synthesis: plain rescale (paper) vs ground-aware, {world} world", "",
+    lines += ["", f"### Synthesis: plain rescale (paper) vs ground-aware, {scene}", "",
               "| Synthesis | " + _METRIC_HEAD, "|---|" + _METRIC_RULE]
     for name, label in (("plain", "plain (paper)"), ("ground", "ground-aware")):
         # results written before the "plain" variant existed: plain was the recipe
@@ -60,26 +61,32 @@ def ablation_markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def oseg_markdown(result: dict) -> str:
+def oseg_markdown(result: dict, split_name: str | None = None, scene: str | None = None) -> str:
+    """Every OSeg table of a :func:`~real_mini.experiments.oseg.run_oseg` result. The tables
+    name the scans scored as ``scene`` (default: the result's ``scene``, else its world) and
+    ``split_name`` (default: the result's ``split_name``, else test)."""
     world, rows, variants = result["world"], result["table1"], result["variants"]
-    lines = [f"### Tab. 1: open-set semantic segmentation, {world} world (test split)", "",
+    split_name = split_name or result.get("split_name", "test")
+    scene = scene or result.get("scene", f"{world} world")
+    lines = [f"### Tab. 1: open-set semantic segmentation, {scene} ({split_name} split)", "",
              table1_markdown({world: rows}).rstrip(), "",
              "AUPR = trapezoid area under the PR curve (the authors' evaluation); AUPR (AP) = "
              "average precision. FPR95 = false-positive rate at 95 % TPR. The closed-set row "
              "has no unknown score (0, as in the paper).", ""]
     if result.get("table1_intervals"):
-        lines += intervals_markdown(result)
+        lines += intervals_markdown(result, split_name)
     if result.get("variant_seeds", {}).get("real"):
         lines += [seed_spread_markdown(result), ""]
     if "per_class" in result:
-        lines += per_class_markdown(result)
+        lines += per_class_markdown(result, split_name, scene)
     if "lcal_only" in variants:
-        lines += ablation_markdown(result).splitlines() + [""]
+        lines += ablation_markdown(result, scene).splitlines() + [""]
     sweep_keys = sorted({k.split("=")[0] for k in variants if "=" in k})
     if sweep_keys:
         seeds = result.get("variant_seeds", {})
-        spread = f" test AUPR, {len(seeds.get('real', {})) + 1} seeds | test AUROC, seeds |"
-        lines += [f"### Fig. 6: sweeps, {world} world", "",
+        spread = (f" {split_name} AUPR, {len(seeds.get('real', {})) + 1} seeds | {split_name} "
+                  "AUROC, seeds |")
+        lines += [f"### Fig. 6: sweeps, {scene}", "",
                   "| Parameter | Value | " + _METRIC_HEAD + (spread if seeds else ""),
                   "|---|---|" + _METRIC_RULE + ("---|---|" if seeds else "")]
         for p in sweep_keys:

@@ -186,12 +186,7 @@ def present_classes_markdown(oseg: dict) -> str:
 def real_markdown(result: dict) -> str:
     """The study's tables: Tab. 1 on the val split, M_c per class, zero-shot, the curve."""
     oseg = result["oseg"]
-    tables = oseg_markdown(oseg).replace("kitti world (test split)", "real scans (val split)")
-    tables = tables.replace(", kitti world", ", real scans").replace("test IoU", "val IoU")
-    for word in ("AUPR (95", "AUROC (95", "scans (scan bootstrap"):  # Tab. 1's intervals
-        tables = tables.replace(f"test {word}", f"val {word}")
-    tables = tables.replace("Test mIoU_old on the same", "Val mIoU_old on the same")
-    tables = tables.rstrip().splitlines()
+    tables = oseg_markdown(oseg, split_name="val", scene="real scans").rstrip().splitlines()
     # the stage times of a rerun that reused its runs are not what training took: the
     # training seconds from the runs' logs follow instead
     lines = [line for line in tables if not line.startswith("Time (s):")] + [""]
