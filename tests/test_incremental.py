@@ -192,6 +192,11 @@ def test_il_markdown_prints_test_intervals_and_tab5_changes_when_the_json_has_th
     assert "Test cells in brackets" in md
     assert "REAL_2 +1.0 (-0.5 to +2.3)" in md
     assert "share of the upper bound's" in md and "REAL 57.2 % (48.4-66.0 %)" in md
+    assert "### Tab. 4: incremental learning, nuscenes world," in md
+    # a data set's result (run_il copies run_oseg's scene) names its scans in both headings
+    named = il_markdown({"world": "nuscenes", "scene": "mini scans", "table": table,
+                         "pseudo_labels": {}, "sequential": steps}, NUSCENES_SPLIT)
+    assert "world" not in named and "### Tab. 5: one novel class per step, mini scans" in named
     table["real"]["test"].pop("interval")  # a result without intervals
     md = il_markdown({"world": "nuscenes", "table": {"real": table["real"]},
                       "pseudo_labels": {}}, NUSCENES_SPLIT)

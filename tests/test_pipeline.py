@@ -94,10 +94,15 @@ def test_evaluate_incremental_gives_each_il_model_its_share_of_the_upper_bound(r
     # every row over the same classes, as Tab. 3: M_c knows no novel class, so its novel
     # mIoU is 0 and its mIoU averages that 0 in, as run_il scores it
     assert {r["scored_at"] for r in rows.values()} == {1} and closed["step"] == 0
+    from real_mini.evaluation.report import evaluate_il
+
+    alone = evaluate_il(str(tiny_world), "kitti", str(out / "mc"),
+                        [str(runs / "closed" / "model.pt")])["kitti"]
+    assert list(alone.values())[0]["test"] == closed["test"]  # alone as beside IL models
     assert closed["test"]["miou_novel"] == 0.0
     assert closed["test"]["miou"] < closed["test"]["miou_old"]
     assert (out / "il_table.md").read_text() in capsys.readouterr().out
-    assert "old classes and the first novel one (" in (out / "il_table.md").read_text()
+    assert "over all the classes, the novel ones included" in (out / "il_table.md").read_text()
     # --open belongs to Tab. 1, not to the IL table: refused, not ignored
     assert main([*args[:-2], "--open", str(runs / "open" / "model.pt"), "--out",
                  str(out / "x")]) == 2

@@ -98,7 +98,8 @@ def test_study_end_to_end_on_a_semantickitti_layout_root(tiny_world, tmp_path, m
     assert {p["steps"] for p in curve} == {3}  # 3 epochs of 1 scan, 1 epoch of 3
     md = (tmp_path / "study" / "real.md").read_text()
     assert "zero-shot world M_c IoU" in md and "| 3 |" in md
-    assert "real scans (val split)" in md and "world" not in md.split("### M_c per class")[0]
+    # the tiny world has its own test scans: the tables say so
+    assert "real scans (test split)" in md and "world" not in md.split("### M_c per class")[0]
     # run_oseg's own tables name the data set's scans, not the world whose split they take
     oseg_md = (tmp_path / "study" / "oseg_kitti.md").read_text()
     assert "kitti scans (test split)" in oseg_md  # the root folder is named kitti

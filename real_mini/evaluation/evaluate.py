@@ -279,8 +279,9 @@ def evaluate_methods(
     return results
 
 
-def table1_markdown(results: dict[str, dict[str, dict]]) -> str:
-    """Tab. 1 layout: per world AUPR / AUROC / mIoU_old for each method."""
+def table1_markdown(results: dict[str, dict[str, dict]], split_name: str = "test") -> str:
+    """Tab. 1 layout: per world AUPR / AUROC / mIoU_old for each method, scored on the
+    ``split_name`` scans."""
     worlds = list(results)
     head = "| Method | " + " | ".join(f"{w} AUPR | {w} AUPR (AP) | {w} AUROC | {w} FPR95 | "
                                       f"{w} mIoU_old" for w in worlds) + " |"
@@ -304,8 +305,8 @@ def table1_markdown(results: dict[str, dict[str, dict]]) -> str:
                 undefined |= bool(np.isnan(r["auroc"]))
         lines.append(f"| {score.display} | " + " | ".join(cells) + " |")
     if undefined:
-        lines += ["", "–: the test split has no point of a novel class, so AUPR, AUROC and "
-                      "FPR95 are undefined there."]
+        lines += ["", f"–: the {split_name} split has no point of a novel class, so AUPR, "
+                      "AUROC and FPR95 are undefined there."]
     return "\n".join(lines) + "\n"
 
 

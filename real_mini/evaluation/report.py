@@ -36,7 +36,7 @@ def evaluate_oseg(
 
     Thresholds λ_th come from the val split; AUPR / AUROC and mIoU_old get their 95 %
     scan-bootstrap intervals and REAL its comparison with the best baseline and with M_c
-    (:func:`table1_intervals`; empty where the test split holds no novel point). Writes
+    (:func:`table1_intervals`; only mIoU_old's where the test split holds no novel point). Writes
     ``metrics.json`` (the rows), ``intervals.json`` and ``table1.md`` into ``out``; refuses to
     overwrite them without ``force``.
     """
@@ -74,9 +74,9 @@ def evaluate_il(
     """IL metrics (Eq. 14) of incremental checkpoints on val and test: ``il_metrics.json``
     and the table ``il_table.md`` (:func:`il_rows_markdown`).
 
-    Every checkpoint is scored at the largest step among them (``scored_at``: the most novel
-    classes one of them knows), as Tab. 3 / 4 / 5 score theirs, so a novel class a model does
-    not know yet counts at IoU 0 and the rows compare over the same classes. Its test means
+    Every checkpoint is scored over all the split's classes (``scored_at``: every novel class),
+    as ``run_il`` scores Tab. 3 / 4 / 5, so a novel class a model does not know yet counts at
+    IoU 0 and the rows compare with the tables' and with each other. Its test means
     get their 95 % scan-bootstrap intervals (``test.interval``). With an upper-bound
     checkpoint among them, each checkpoint that knows every novel class also gets its test
     mIoU_novel as a share of the upper bound's (:func:`il_share`, ``share_of_upper``).
@@ -87,15 +87,14 @@ def evaluate_il(
                           "another --out")
     split = get_split(world)
     val, test = open_dataset(data, "val"), open_dataset(data, "test")
-    models = {path: load_checkpoint(path, split=split) for path in checkpoints}
-    known = {path: model.config.num_promoted if payload["stage"] != "upper" else len(split.novel)
-             for path, (model, payload) in models.items()}
-    at = max(known.values())
+    at = len(split.novel)
     rows, per_scan = {}, {}
-    for path, (model, payload) in models.items():
+    for path in checkpoints:
+        model, payload = load_checkpoint(path, split=split)
+        step = model.config.num_promoted if payload["stage"] != "upper" else at
         per_scan[path] = closed_confusion(model, test, split, at, device, max_scans,
                                           per_scan=True)
-        rows[path] = {"stage": payload["stage"], "step": known[path], "scored_at": at,
+        rows[path] = {"stage": payload["stage"], "step": step, "scored_at": at,
                       "method": payload.get("train_config", {}).get("method"),
                       "val": il_metrics(model, val, split, at, device, max_scans),
                       "test": il_scores(per_scan[path], split, intervals=True)}
@@ -127,11 +126,11 @@ def il_rows_markdown(rows: dict[str, dict]) -> str:
         lines.append(f"| {path} | {kind} | {row['step']} | " + " | ".join(
             cell(row[s], k) for s in ("val", "test") for k in ("miou", "miou_novel", "miou_old"))
             + " | " + (format_share(share) if share else "–") + " |")
-    at = max((row.get("scored_at", row["step"]) for row in rows.values()), default=0)
-    novel = f"the first {at} novel ones" if at != 1 else "the first novel one"
-    return "\n".join(lines + ["", f"Every checkpoint is scored over the old classes and {novel} "
-                              "(the most any of them knows), as Tab. "
-                              "3 / 4 / 5 are: a novel class a model does not know yet counts "
-                              "at IoU 0. Test cells in brackets: the 95 % interval over 1,000 "
-                              "resamples of the test scans (scan bootstrap); the share's "
+    if all("scored_at" in row for row in rows.values()):
+        scored = ("Every checkpoint is scored over all the classes, the novel ones included, as "
+                  "Tab. 3 / 4 / 5 are: a novel class a model does not know yet counts at IoU 0.")
+    else:  # written before ``scored_at``: each checkpoint at its own step
+        scored = "Each checkpoint is scored over the classes it knows (M_c: the old ones)."
+    return "\n".join(lines + ["", scored + " Test cells in brackets: the 95 % interval over "
+                              "1,000 resamples of the test scans (scan bootstrap); the share's "
                               "interval is paired (the ratio on each resample)."]) + "\n"

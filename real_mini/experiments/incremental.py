@@ -117,7 +117,8 @@ def run_il(oseg: dict, out: str | Path, mode: str = "quick", device: str = "cpu"
                          "test": il_scores(test_scans[method], split, intervals=True)}
         if "pseudo_label_quality" in payload:
             pseudo[method] = payload["pseudo_label_quality"]
-    result = {"world": world, "table": table, "pseudo_labels": pseudo,
+    result = {"world": world, **({"scene": oseg["scene"]} if "scene" in oseg else {}),
+              "table": table, "pseudo_labels": pseudo,
               "share_of_upper": {m: il_share(test_scans["upper"], test_scans[m], split)
                               for m in table if m not in ("closed", "upper")},
               "checkpoints": paths}
@@ -148,14 +149,17 @@ def il_figures(result: dict, oseg: dict, figs: Path, device: str = "cpu") -> lis
     split = get_split(result["world"])
     test = open_dataset(oseg["data"], "test")
     world = result["world"]
-    return [save_png(sequential_plot(result["sequential"], result["table"], split),
+    scene = result.get("scene", "nuScenes world")
+    return [save_png(sequential_plot(result["sequential"], result["table"], split, scene),
                      figs / f"fig7_sequential_{world}.png"),
             render_strip(result, oseg, split, test, figs / f"fig1_open_world_{world}.png",
                          device)]
 
 
-def sequential_plot(steps: list[dict], table: dict, split: Split) -> Figure:
-    """Fig. 7: mIoU_old / mIoU_novel / mIoU after each incremental step (test split)."""
+def sequential_plot(steps: list[dict], table: dict, split: Split,
+                    scene: str = "nuScenes world") -> Figure:
+    """Fig. 7: mIoU_old / mIoU_novel / mIoU after each incremental step (test split) of the
+    ``scene``'s scans."""
     fig = Figure(figsize=(5.5, 3.6), dpi=110)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
@@ -172,7 +176,7 @@ def sequential_plot(steps: list[dict], table: dict, split: Split) -> Figure:
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("incremental steps, nuScenes world (test)")
+    ax.set_title(f"incremental steps, {scene} (test)")
     fig.tight_layout()
     return fig
 
@@ -206,9 +210,10 @@ def render_strip(result: dict, oseg: dict, split: Split, test, path: Path,
 
 def il_markdown(result: dict, split: Split) -> str:
     world, table = result["world"], result["table"]
+    scene = result.get("scene", f"{world} world")  # a data set's run names its scans
     n = len(split.novel)
     name = {"kitti": "Tab. 3", "nuscenes": "Tab. 4"}.get(world, "IL")
-    lines = [f"### {name}: incremental learning, {world} world, "
+    lines = [f"### {name}: incremental learning, {scene}, "
              f"{split.num_old} + {n} ({', '.join(split.novel)})", "",
              "| Method | val mIoU | val mIoU_novel | val mIoU_old | test mIoU | test mIoU_novel "
              "| test mIoU_old |", "|---|---|---|---|---|---|---|"]
@@ -240,7 +245,7 @@ def il_markdown(result: dict, split: Split) -> str:
                          f"accuracy {100 * q['accuracy']:.1f} %")
     if "sequential" in result:
         classes = list(split.old + split.novel)
-        lines += ["", f"### Tab. 5: one novel class per step, {world} world (test IoU per class)",
+        lines += ["", f"### Tab. 5: one novel class per step, {scene} (test IoU per class)",
                   "", "| Method | " + " | ".join(classes) + " | mIoU | mIoU_novel | mIoU_old |",
                   "|---|" + "---|" * (len(classes) + 3)]
         rows = [("Upper bound", table["upper"]["test"]), ("Closed-set", table["closed"]["test"])]

@@ -314,8 +314,8 @@ def run_oseg(
               "variants": variants,
               **({"variant_seeds": variant_seeds} if variant_seeds else {})}
     if data:  # the tables name the data set's scans, and its val split where test is val
-        result |= {"scene": f"{root.name} scans",
-                   "split_name": "val" if test.names() == val.names() else "test"}
+        result |= {"scene": f"{root.resolve().name} scans",
+                   "split_name": "val" if set(test.names()) == set(val.names()) else "test"}
     t0 = time.time()
     oseg_figures(result, out / "renders", device, collected)
     timings["figures"] = time.time() - t0

@@ -69,7 +69,7 @@ def oseg_markdown(result: dict, split_name: str | None = None, scene: str | None
     split_name = split_name or result.get("split_name", "test")
     scene = scene or result.get("scene", f"{world} world")
     lines = [f"### Tab. 1: open-set semantic segmentation, {scene} ({split_name} split)", "",
-             table1_markdown({world: rows}).rstrip(), "",
+             table1_markdown({world: rows}, split_name).rstrip(), "",
              "AUPR = trapezoid area under the PR curve (the authors' evaluation); AUPR (AP) = "
              "average precision. FPR95 = false-positive rate at 95 % TPR. The closed-set row "
              "has no unknown score (0, as in the paper).", ""]

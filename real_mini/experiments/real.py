@@ -186,7 +186,10 @@ def present_classes_markdown(oseg: dict) -> str:
 def real_markdown(result: dict) -> str:
     """The study's tables: Tab. 1 on the val split, M_c per class, zero-shot, the curve."""
     oseg = result["oseg"]
-    tables = oseg_markdown(oseg, split_name="val", scene="real scans").rstrip().splitlines()
+    # the study's data set has the paper's val = test split (a result from before run_oseg
+    # recorded its split name is one)
+    tables = oseg_markdown(oseg, split_name=oseg.get("split_name", "val"),
+                           scene="real scans").rstrip().splitlines()
     # the stage times of a rerun that reused its runs are not what training took: the
     # training seconds from the runs' logs follow instead
     lines = [line for line in tables if not line.startswith("Time (s):")] + [""]
