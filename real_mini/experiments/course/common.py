@@ -32,7 +32,7 @@ CHECKPOINTS = Path(os.environ.get("REAL_MINI_CHECKPOINTS") or REPO / "data_sampl
 #: ``$REAL_MINI_WORK``: never inside the installed package.
 WORK = Path(os.environ.get("REAL_MINI_WORK") or Path.cwd() / "_work").resolve()
 TINY_SIZES = {"train": 8, "val": 2, "test": 4}
-#: the tiny world where notebooks 2, 3 and 5 rank methods: on 4 test scans one object decides
+#: the tiny world where notebooks 3 and 5 rank methods: on 4 test scans one object decides
 #: AUPR and the IL ranking, 12 hold enough novel objects for the ranking to be the method's
 RANKING_SIZES = {**TINY_SIZES, "test": 12}
 RENDER_SIZE = {"width": 960, "height": 600}
@@ -72,7 +72,7 @@ def tiny_world(out: str | Path | None = None, sizes: dict[str, int] | None = Non
 
 def ranking_world(world: str = "kitti") -> Path:
     """The tiny world with :data:`RANKING_SIZES` (same train and val scans as :func:`tiny_world`,
-    more test scans), shared by notebooks 2, 3 and 5."""
+    more test scans), shared by notebooks 3 and 5."""
     return tiny_world(WORK / f"world_{world}_ranking", RANKING_SIZES, world=world)
 
 
