@@ -329,7 +329,8 @@ def test_table1_marks_metrics_that_are_undefined_without_novel_points():
     row = {"aupr": nan, "aupr_ap": nan, "auroc": nan, "fpr95": nan, "miou_old": 7.25}
     table = table1_markdown({"kitti": {"real": row}})
     assert "| REAL | – | – | – | – | 7.2 |" in table and "nan" not in table
-    assert "undefined" in table
+    assert "undefined" in table and "the test split has no point" in table
+    assert "the val split has no point" in table1_markdown({"kitti": {"real": row}}, "val")
     full = {"aupr": 10.0, "aupr_ap": 10.0, "auroc": 90.0, "fpr95": 20.0, "miou_old": 40.0}
     assert "undefined" not in table1_markdown({"kitti": {"real": full}})
 
