@@ -13,5 +13,9 @@ import os
 # 3.35 s with the default policy and 0.34 s with PASSIVE (benchmarks/README.md).
 # Only effective when torch has not been imported yet.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# real-mini renders off-screen (rendering/server.py) and never uses Open3D's WebVisualizer,
+# which Open3D enables in every Jupyter kernel that imports it, printing a three-line banner
+# into the first cell of each notebook. Only effective before open3d is imported.
+os.environ.setdefault("OPEN3D_DISABLE_WEB_VISUALIZER", "true")
 
 __version__ = "0.1.0"

@@ -449,3 +449,25 @@ def test_panel_legends_put_one_legend_under_each_panel() -> None:
     assert [lg.get_texts()[0].get_text() for lg in legends] == ["car", "car"]
     with pytest.raises(ValueError, match="one legend per panel"):
         panels([img, img], panel_legends=[[("car", (1, 2, 3))]])
+
+
+def test_importing_the_package_in_a_jupyter_kernel_prints_no_open3d_banner():
+    """Open3D enables its WebVisualizer, with a three-line banner, in any Jupyter kernel that
+    imports it; the course renders off-screen, so the package switches that off."""
+    import subprocess
+    import sys
+
+    kernel = ("import builtins\n"
+              "class ZMQInteractiveShell: pass\n"
+              "builtins.get_ipython = ZMQInteractiveShell\n"  # what open3d checks for Jupyter
+              "import real_mini.rendering.renderer\n")
+    env = {k: v for k, v in os.environ.items() if k != "OPEN3D_DISABLE_WEB_VISUALIZER"}
+    out = subprocess.run([sys.executable, "-c", kernel], capture_output=True, text=True,
+                         env=env, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "WebVisualizer" not in out.stdout + out.stderr
+    # the check itself: without the switch, the same kernel prints the banner
+    bare = subprocess.run([sys.executable, "-c", kernel.replace(
+        "import real_mini.rendering.renderer", "import open3d")], capture_output=True,
+        text=True, env=env, timeout=120)
+    assert "WebVisualizer" in bare.stdout
