@@ -57,6 +57,9 @@ def build(out: Path, timeout: int = 1200) -> dict[str, int]:
     from real_mini.widgets.live import STATIC_PAGE
 
     os.environ[STATIC_PAGE] = "1"  # the kernels the build starts inherit it
+    # a progress bar on a static page stays at its first frame ("0/12"); real_mini.progress
+    # makes the notebook bars honour this switch too
+    os.environ["TQDM_DISABLE"] = "1"
     out.mkdir(parents=True, exist_ok=True)
     copy_mathjax(out)
     exporter = HTMLExporter(template_name="lab", mathjax_url=MATHJAX)

@@ -471,3 +471,21 @@ def test_importing_the_package_in_a_jupyter_kernel_prints_no_open3d_banner():
         "import real_mini.rendering.renderer", "import open3d")], capture_output=True,
         text=True, env=env, timeout=120)
     assert "WebVisualizer" in bare.stdout
+
+
+
+def test_progress_bars_honour_tqdm_disable_even_when_asked_to_show(monkeypatch):
+    """tqdm's notebook bar ignores TQDM_DISABLE (it passes disable=False itself); the package's
+    bar reads it, so the course site (which sets it) shows no bar frozen at its first frame."""
+    import io
+
+    from real_mini.progress import tqdm
+
+    monkeypatch.setenv("TQDM_DISABLE", "1")
+    assert tqdm(range(3), disable=False, file=io.StringIO()).disable
+    monkeypatch.delenv("TQDM_DISABLE")  # (the tests set it for every other bar)
+    out = io.StringIO()
+    with tqdm(range(3), disable=False, file=out) as bar:
+        assert not bar.disable
+        list(bar)
+    assert "3/3" in out.getvalue()

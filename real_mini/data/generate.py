@@ -14,13 +14,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from real_mini.data import formats
 from real_mini.data.dataset import read_index
 from real_mini.data.world import generate_scan, world_config
 from real_mini.data.worlds import get_world
 from real_mini.errors import ConfigError
+from real_mini.progress import tqdm
 
 SPLIT_NAMES = ("train", "val", "test")
 KITTI_SEQUENCES = {"train": "00", "val": "01", "test": "02"}

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from real_mini.data.dataset import LidarDataset, model_labels
 from real_mini.data.scan import Scan
@@ -34,6 +33,7 @@ from real_mini.evaluation.metrics import (
 )
 from real_mini.evaluation.scores import SCORES, ScanOutput
 from real_mini.model.network import RealNet
+from real_mini.progress import tqdm
 
 
 @torch.no_grad()

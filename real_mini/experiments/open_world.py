@@ -17,7 +17,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
@@ -37,6 +36,7 @@ from real_mini.evaluation.evaluate import (
 from real_mini.evaluation.intervals import format_change, il_change
 from real_mini.experiments.oseg import PROTOCOLS, Protocol, train_or_reuse
 from real_mini.model.network import load_checkpoint
+from real_mini.progress import tqdm
 from real_mini.training.config import Incremental, Runtime, Synthesis, TrainConfig
 
 

@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from real_mini.data.dataset import open_dataset
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
@@ -37,6 +36,7 @@ from real_mini.experiments.comparison import (
 )
 from real_mini.experiments.oseg_tables import oseg_markdown, seed_rows
 from real_mini.model.network import load_checkpoint
+from real_mini.progress import tqdm
 from real_mini.rendering.figures import save_png
 from real_mini.rendering.plots import pr_roc_curves, score_histograms, sweep_plot
 from real_mini.training import runs

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.labels import labels_fingerprint, load_labels
@@ -29,6 +28,7 @@ from real_mini.data.taxonomy import IGNORE, Split
 from real_mini.errors import ConfigError, FormatError
 from real_mini.evaluation.evaluate import pick_model_threshold
 from real_mini.model.network import RealNet
+from real_mini.progress import tqdm
 from real_mini.training.config import TrainConfig
 from real_mini.training.distributed import broadcast_from_rank0
 from real_mini.training.incremental import calibration_offsets, pseudo_labels

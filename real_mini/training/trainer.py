@@ -43,7 +43,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from real_mini.data.dataset import LidarDataset, model_labels, open_dataset
 from real_mini.data.formats import write_json_atomic
@@ -58,6 +57,7 @@ from real_mini.model.network import (
     read_checkpoint,
     save_checkpoint,
 )
+from real_mini.progress import tqdm
 from real_mini.training import runs
 from real_mini.training.batchnorm import keep_batchnorm_statistics, recompute_batchnorm_statistics
 from real_mini.training.config import Incremental, Runtime, Synthesis, TrainConfig
