@@ -501,17 +501,18 @@ def test_compare_view_in_a_real_jupyterlab(lab, browser, request):
         _run_all(d, lab, COMPARE_NOTEBOOK)
         view = lambda: _js(d, COMPARE)  # noqa: E731
         before = _wait(view, 30, "the compare view")
-        assert "M_i" in before["text"] and len(before["srcs"]) == 4, before  # 3 panels + plots
+        assert "M_o" in before["text"] and len(before["srcs"]) == 4, before  # 3 panels + plots
         renders0 = int(_kernel_says(lab, "print(cv.renders)", COMPARE_NOTEBOOK))
 
-        _move(d, "λ_th", Keys.ARROW_LEFT, 5)  # the slider belongs to M_i (the last model)
+        _move(d, "λ_th", Keys.ARROW_LEFT, 5)  # the slider starts on M_o's λ_th (active="M_o")
         moved = _wait(lambda: (e := view())["text"] != before["text"] and e, 60,
                       "the text to follow λ_th", d)
         assert moved["sliders"]["λ_th"] != before["sliders"]["λ_th"]
-        moved = _wait(lambda: (e := view())["srcs"][2] != before["srcs"][2]
+        moved = _wait(lambda: (e := view())["srcs"][1] != before["srcs"][1]
                       and e["srcs"][3] != before["srcs"][3] and e, 60,
-                      "M_i's panel and the plots to follow λ_th", d)
-        assert moved["srcs"][:2] == before["srcs"][:2]  # M_c and M_o keep their λ_th
+                      "M_o's panel and the plots to follow λ_th", d)
+        # M_c and M_i keep their λ_th
+        assert [moved["srcs"][k] for k in (0, 2)] == [before["srcs"][k] for k in (0, 2)]
         _wait(lambda: f"(λ_th {view()['sliders']['λ_th']})" in view()["text"], 60,
               "the text of the last λ_th value", d)
         shown = view()
@@ -532,11 +533,11 @@ def test_compare_view_in_a_real_jupyterlab(lab, browser, request):
         _no_dead_kernel(d)
 
         said = _kernel_says(lab, "cv.wait(); print(cv.renders, cv.error, cv.model.value, "
-                                 "f\"{cv.thresholds['M_i']:.2f}\", cv.point.value)",
+                                 "f\"{cv.thresholds['M_o']:.2f}\", cv.point.value)",
                             COMPARE_NOTEBOOK)
-        renders, error, model, th_i, point = said.split()
+        renders, error, model, th_o, point = said.split()
         assert int(renders) > renders0 and error == "None" and model == "M_c", said
-        assert f"(λ_th {th_i})" in view()["text"] and point == "3", (said, view())
+        assert f"(λ_th {th_o})" in view()["text"] and point == "3", (said, view())
         assert _js(d, ERRORS) == []
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         d.save_screenshot(str(ARTIFACTS / "compare_after_moves.png"))

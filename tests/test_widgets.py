@@ -231,7 +231,11 @@ def test_compare_view_links_threshold_point_and_plots(tiny_world):
     m_i.promote(1)
     models = {"M_c": _model(split, 0), "M_o": _model(split, 3), "M_i": m_i}
     cv = compare_view(open_dataset(tiny_world, "test"), models, split,
-                      thresholds={"M_c": 0.5, "M_o": 0.5, "M_i": 0.5}, width=160, height=100)
+                      thresholds={"M_c": 0.5, "M_o": 0.4, "M_i": 0.5}, width=160, height=100,
+                      active="M_o")
+    assert cv.model.value == "M_o" and cv.threshold.value == 0.4  # the slider starts on M_o
+    with pytest.raises(ValueError, match="none of the models"):
+        compare_view(open_dataset(tiny_world, "test"), models, split, active="M_x")
     probs = cv.point_probabilities()
     assert set(probs) == set(models)
     assert all(0.0 <= v <= 1.0 for d in probs.values() for v in d.values())

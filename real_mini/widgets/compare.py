@@ -42,18 +42,22 @@ class CompareView(LiveView):
 
     def __init__(self, dataset: LidarDataset, models: dict[str, RealNet], split: Split,
                  thresholds: dict[str, float] | None = None, width: int = 480,
-                 height: int = 320, device: str = "cpu") -> None:
+                 height: int = 320, device: str = "cpu", active: str | None = None) -> None:
+        """``active``: the model whose λ_th the slider, the histogram and the PR curve show
+        first (default: the last one)."""
         import ipywidgets as w
 
         if not models:
             raise ValueError("CompareView needs models, e.g. {'M_c': m_c, 'M_o': m_o}")
+        if active is not None and active not in models:
+            raise ValueError(f"active={active!r} is none of the models: {', '.join(models)}")
         super().__init__()
         self.dataset, self.models, self.split, self.device = dataset, models, split, device
         self.width, self.height = width, height
         self.cache = PredictionCache(dataset, models, split, device)
         self.thresholds = {name: 0.5 for name in models} | dict(thresholds or {})
         self._probs: dict[tuple[int, str], np.ndarray] = {}
-        first = list(models)[-1]
+        first = active or list(models)[-1]
         self.scan = w.Dropdown(options=[(n, i) for i, n in enumerate(dataset.names())], value=0,
                                description="scan")
         self.model = w.Dropdown(options=list(models), value=first, description="λ_th of")
