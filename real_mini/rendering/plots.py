@@ -43,7 +43,7 @@ def score_histograms(
                     label=f"old classes ({n_old:,} points)")
             ax.hist(s[is_unknown], edges, density=density, alpha=0.6, color="deeppink",
                     label=f"novel = unknown ({n_new:,})")
-            ax.set_xlabel("score of the unknown class")
+            ax.set_xlabel("unknown score (higher: more likely unknown)")
         axes[0, k].set_title(f"({chr(97 + k)}) {_display(method)}")
         axes[0, k].set_ylabel("density (each group sums to 1)")
         axes[0, k].legend(fontsize=7)
