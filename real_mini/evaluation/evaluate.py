@@ -196,14 +196,23 @@ def per_class_report(collected: dict, split: Split) -> dict[str, dict]:
             for m in PER_CLASS_MODELS if m in collected}
 
 
-def per_class_markdown(result: dict, split_name: str = "test",
+def scans_named(result: dict, split_name: str | None = None,
+                scene: str | None = None) -> tuple[str, str]:
+    """How a result's tables name the scans they score: its split (``split_name``, else the
+    result's own, else test) and its scene (``scene``, else the result's own, a data set's
+    ``<root> scans``, else its world)."""
+    return (split_name or result.get("split_name", "test"),
+            scene or result.get("scene", f"{result['world']} world"))
+
+
+def per_class_markdown(result: dict, split_name: str | None = None,
                        scene: str | None = None) -> list[str]:
-    """The per-class table of Tab. 1 and the old classes that miss the per-class goal;
-    ``split_name`` and ``scene`` (default: the result's world) name the scans scored."""
+    """The per-class table of Tab. 1 and the old classes that miss the per-class goal; the
+    scans are named by :func:`scans_named`."""
     per = result["per_class"]
     models = [m for m in PER_CLASS_MODELS if m in per]
     ref = per["closed"]
-    scene = scene or f"{result['world']} world"
+    split_name, scene = scans_named(result, split_name, scene)
     lines = [f"### Tab. 1 per class: {split_name} IoU of the old classes, {scene}", "",
              "| class | share of old-class points | " + " | ".join(
                  f"{PER_CLASS_MODELS[m]} IoU" for m in models) + " | M_c: predicted as |",

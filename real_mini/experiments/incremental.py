@@ -32,6 +32,7 @@ from real_mini.evaluation.evaluate import (
     pick_model_threshold,
     predict_open,
     predict_scan,
+    scans_named,
 )
 from real_mini.evaluation.intervals import (
     format_change,
@@ -210,7 +211,7 @@ def render_strip(result: dict, oseg: dict, split: Split, test, path: Path,
 
 def il_markdown(result: dict, split: Split) -> str:
     world, table = result["world"], result["table"]
-    scene = result.get("scene", f"{world} world")  # a data set's run names its scans
+    _, scene = scans_named(result)  # a data set's run names its scans
     n = len(split.novel)
     name = {"kitti": "Tab. 3", "nuscenes": "Tab. 4"}.get(world, "IL")
     lines = [f"### {name}: incremental learning, {scene}, "

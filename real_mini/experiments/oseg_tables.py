@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from real_mini.evaluation.evaluate import per_class_markdown, table1_markdown
+from real_mini.evaluation.evaluate import per_class_markdown, scans_named, table1_markdown
 from real_mini.evaluation.intervals import intervals_markdown
 
 _METRIC_HEAD = "AUPR | AUROC | mIoU_old | val AUPR | val AUROC | val mIoU_old |"
@@ -46,7 +46,7 @@ def ablation_markdown(result: dict, scene: str | None = None) -> str:
     """Tab. 2 (M_c, L_cal alone, L_cal + L_syn from the same M_c on the same scans) and
     plain vs ground-aware synthesis, test and val, from a :func:`run_oseg` result."""
     rows, variants = result["table1"], result["variants"]
-    scene = scene or f"{result['world']} world"
+    _, scene = scans_named(result, scene=scene)
     lines = [f"### Tab. 2: ablation of L_cal and L_syn, {scene}", "",
              "| Row | L_cal | L_syn | " + _METRIC_HEAD, "|---|---|---|" + _METRIC_RULE]
     for i, (name, a, b) in enumerate((("closed", "✗", "✗"), ("lcal_only", "✓", "✗"),
@@ -62,12 +62,10 @@ def ablation_markdown(result: dict, scene: str | None = None) -> str:
 
 
 def oseg_markdown(result: dict, split_name: str | None = None, scene: str | None = None) -> str:
-    """Every OSeg table of a :func:`~real_mini.experiments.oseg.run_oseg` result. The tables
-    name the scans scored as ``scene`` (default: the result's ``scene``, else its world) and
-    ``split_name`` (default: the result's ``split_name``, else test)."""
+    """Every OSeg table of a :func:`~real_mini.experiments.oseg.run_oseg` result, naming the
+    scans scored by :func:`~real_mini.evaluation.evaluate.scans_named`."""
     world, rows, variants = result["world"], result["table1"], result["variants"]
-    split_name = split_name or result.get("split_name", "test")
-    scene = scene or result.get("scene", f"{world} world")
+    split_name, scene = scans_named(result, split_name, scene)
     lines = [f"### Tab. 1: open-set semantic segmentation, {scene} ({split_name} split)", "",
              table1_markdown({world: rows}, split_name).rstrip(), "",
              "AUPR = trapezoid area under the PR curve (the authors' evaluation); AUPR (AP) = "
