@@ -604,3 +604,44 @@ def test_every_stage_of_a_protocol_trains_with_its_lovasz_weight(tiny_world, tmp
     assert seen[-1].il.novel_labels is not None  # that one is the loop's
     assert all(c.lovasz == 0.5 for c in seen)
     assert seen[-1].syn.lambda_syn == proto.il_lambda_syn
+
+
+@pytest.mark.parametrize("all_labels", [False, True])
+def test_open_world_rounds_runs_the_rounds_asked_each_from_the_last(tiny_world, tmp_path,
+                                                                     monkeypatch, all_labels):
+    """``rounds`` stops the loop early (notebook 6 runs one round live); ``all_labels`` skips
+    discovery and learns from every label of the round's class, the loop's comparison."""
+    from real_mini.data.taxonomy import get_split
+    from real_mini.experiments import open_world
+
+    split = get_split("nuscenes")
+    seen: list[TrainConfig] = []
+    flagged_with: list[str] = []
+
+    def record(cfg, force=False):
+        seen.append(cfg)
+        return Path(cfg.out) / "model.pt"
+
+    def discover(init, data, split, step, *args, **kw):
+        flagged_with.append(init)
+        return {}, {"step": step}
+
+    k = len(split.model_classes)
+    monkeypatch.setattr(open_world, "train_or_reuse", record)
+    monkeypatch.setattr(open_world, "load_checkpoint", lambda *a, **kw: (None, None))
+    monkeypatch.setattr(open_world, "pick_model_threshold", lambda *a, **kw: 0.5)
+    monkeypatch.setattr(open_world, "discovery_round", discover)
+    monkeypatch.setattr(open_world, "save_labels", lambda path, labels: path)
+    monkeypatch.setattr(open_world, "closed_confusion", lambda *a, **kw: np.ones((2, k, k)))
+    rounds = open_world.open_world_rounds("nuscenes", tiny_world, "o.pt", tmp_path,
+                                          rounds=2, all_labels=all_labels)
+    assert [r["step"] for r in rounds] == [c.il.step for c in seen] == [1, 2]
+    assert [c.init for c in seen] == ["o.pt", str(Path(seen[0].out) / "model.pt")]
+    assert [Path(c.out).name for c in seen] == (["loop-all-1", "loop-all-2"] if all_labels
+                                                 else ["loop-1", "loop-2"])
+    if all_labels:
+        assert flagged_with == [] and all(c.il.novel_labels is None for c in seen)
+    else:
+        assert flagged_with == [c.init for c in seen]
+        assert all(c.il.novel_labels is not None for c in seen)
+        assert all(r["threshold"] == 0.5 for r in rounds)

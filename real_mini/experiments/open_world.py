@@ -78,33 +78,38 @@ def run_open_world(oseg: dict, il: dict, out: str | Path, mode: str = "quick",
 
 def open_world_rounds(world: str, data: str | Path, open_real: str, out: str | Path,
                       mode: str = "quick", device: str = "cpu", force: bool = False,
-                      protocol: Protocol | None = None) -> list[dict]:
-    """Every round of the loop from M_o (``open_real``), trained into ``<out>/runs/<world>/``;
-    ``protocol`` replaces the one ``mode`` names."""
+                      protocol: Protocol | None = None, rounds: int | None = None,
+                      all_labels: bool = False) -> list[dict]:
+    """The first ``rounds`` rounds (every novel class if None) of the loop from M_o
+    (``open_real``), trained into ``<out>/runs/<world>/``; ``protocol`` replaces the one
+    ``mode`` names. With ``all_labels`` each round skips discovery and learns from every
+    label of its class, as in the paper's Tab. 5, for the comparison."""
     root = Path(data)
     split = get_split(world)
     proto = (protocol or PROTOCOLS[mode]).for_world(world)
     runs = Path(out) / "runs" / world
     train_set, test = open_dataset(root, "train"), open_dataset(root, "test")
     val = open_dataset(root, "val")
-    init, rounds, before = open_real, [], None
+    init, done, before = open_real, [], None
     recall = {} if proto.discovery_tpr is None else {"rule": "tpr", "tpr": proto.discovery_tpr}
     discovery = {"rule": f"{100 * proto.discovery_tpr:.0f} % val TPR" if recall else "best val F1",
                  "min_points": proto.discovery_min_points}
-    for k in range(1, len(split.novel) + 1):
-        # each round flags with its own model's λ_th, picked on val
-        threshold = pick_model_threshold(load_checkpoint(init)[0], val, split, device, **recall)
-        labels, stats = discovery_round(init, train_set, split, k, threshold,
-                                        min_points=proto.discovery_min_points, device=device)
-        stats["threshold"] = threshold
-        stats["discovery"] = dict(discovery)
-        label_file = save_labels(runs / f"loop-{k}-labels.npz", labels)
-        cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / f"loop-{k}"),
+    for k in range(1, (rounds or len(split.novel)) + 1):
+        stats, label_file, name = {"step": k}, None, f"loop-all-{k}"
+        if not all_labels:  # each round flags with its own model's λ_th, picked on val
+            threshold = pick_model_threshold(load_checkpoint(init)[0], val, split, device,
+                                             **recall)
+            labels, stats = discovery_round(init, train_set, split, k, threshold,
+                                            min_points=proto.discovery_min_points, device=device)
+            stats["threshold"] = threshold
+            stats["discovery"] = dict(discovery)
+            label_file, name = str(save_labels(runs / f"loop-{k}-labels.npz", labels)), f"loop-{k}"
+        cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / name),
                           world=world, init=init, epochs=proto.sequential_epochs,
                           rc_lr_scale=proto.il_rc_lr_scale, batch_size=proto.batch_size,
                           seed=proto.seed, lovasz=proto.lovasz,
                           syn=Synthesis(lambda_syn=proto.il_lambda_syn),
-                          il=Incremental(step=k, novel_labels=str(label_file)),
+                          il=Incremental(step=k, novel_labels=label_file),
                           runtime=Runtime(device=device, threads=proto.threads))
         init = str(train_or_reuse(cfg, force))
         model, _ = load_checkpoint(init, split=split)
@@ -113,8 +118,8 @@ def open_world_rounds(world: str, data: str | Path, open_real: str, out: str | P
         if before is not None:  # round 1 starts from M_o, which knows no novel class
             stats["test"]["change"] = il_change(before, per_scan, split, "miou_novel")
         before = per_scan
-        rounds.append(stats)
-    return rounds
+        done.append(stats)
+    return done
 
 
 def write_open_world(world: str, rounds: list[dict], il: dict, out: str | Path) -> dict:
