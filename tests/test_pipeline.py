@@ -335,6 +335,25 @@ def test_table1_marks_metrics_that_are_undefined_without_novel_points():
     assert "undefined" not in table1_markdown({"kitti": {"real": full}})
 
 
+def test_the_closed_set_row_prints_no_open_set_metric():
+    """M_c has no unknown score: its JSON holds the paper's 0 / 100, which a reader takes
+    for a perfectly inverted ranking, so the tables print – (Tab. 1 and Tab. 2's row 1)."""
+    from real_mini.evaluation.evaluate import table1_markdown
+    from real_mini.experiments.oseg_tables import ablation_markdown
+
+    closed = {"aupr": 0.0, "aupr_ap": 0.0, "auroc": 0.0, "fpr95": 100.0, "miou_old": 60.0,
+              "val": {"aupr": 0.0, "auroc": 0.0, "miou_old": 61.0}}
+    real = {"aupr": 10.0, "aupr_ap": 9.0, "auroc": 90.0, "fpr95": 20.0, "miou_old": 59.0,
+            "val": {"aupr": 11.0, "auroc": 91.0, "miou_old": 60.0}}
+    table = table1_markdown({"kitti": {"closed": closed, "real": real}})
+    assert "| Closed-set | – | – | – | – | 60.0 |" in table
+    assert "| REAL | 10.0 | 9.0 | 90.0 | 20.0 | 59.0 |" in table
+    assert "undefined" not in table  # that note is for a split without novel points
+    tab2 = ablation_markdown({"world": "kitti", "table1": {"closed": closed},
+                              "variants": {"lcal_only": real, "real": real}})
+    assert "| 1 | ✗ | ✗ | – | – | 60.0 | – | – | 61.0 |" in tab2
+    assert "| 2 | ✓ | ✗ | 10.0 | 90.0 | 59.0 | 11.0 | 91.0 | 60.0 |" in tab2
+
 def test_ablation_tables_show_val_next_to_test_and_mark_missing_val():
     from real_mini.experiments.oseg_tables import oseg_markdown
 

@@ -10,7 +10,8 @@ def test_every_readme_table_row_is_a_row_of_the_full_results():
     results = (REPO / "docs" / "results_full.md").read_text().splitlines()
     rows = [ln for ln in README.splitlines()
             if ln.startswith("| ") and any(c.isdigit() for c in ln) and "---" not in ln]
-    numeric = [r for r in rows if r.split("|")[2].strip().replace(".", "").isdigit()]
+    numeric = [r for r in rows
+               if any(c.strip().replace(".", "").isdigit() for c in r.split("|")[2:])]
     assert len(numeric) >= 16
     missing = [r for r in numeric if r not in results]
     assert not missing, f"README rows not in docs/results_full.md: {missing}"

@@ -1,7 +1,8 @@
 """Inference (Eq. 9-10) and the OSeg protocol of Tab. 1.
 
 The unknown score of every method (MSP, MaxLogit, MC-Dropout, REAL, the upper
-bound; the closed-set row has none and reports 0, like the paper's first row)
+bound; the closed-set row has none: its JSON holds 0, the paper's first row, and its
+tables print –)
 is an entry of :data:`real_mini.evaluation.scores.SCORES`.
 
 Protocol: AUROC / AUPR over all labelled points of the evaluation scans with
@@ -309,6 +310,8 @@ def table1_markdown(results: dict[str, dict[str, dict]], split_name: str = "test
             r = results[w].get(method)
             if r is None:
                 cells += ["–"] * 5
+            elif not score.has_score:  # its JSON holds the paper's 0 / 100; no score, no metric
+                cells += ["–"] * 4 + [num(r["miou_old"])]
             else:
                 cells += [num(r[k]) for k in ("aupr", "aupr_ap", "auroc", "fpr95", "miou_old")]
                 undefined |= bool(np.isnan(r["auroc"]))

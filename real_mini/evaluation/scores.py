@@ -50,7 +50,7 @@ class UnknownScore:
     display: str  # the row name of Tab. 1 and the plot legends
     model: str  # closed | open | upper
     fn: Callable[[ScanOutput], torch.Tensor]
-    has_score: bool = True  # False: the closed-set row, which reports no score (0)
+    has_score: bool = True  # False: the closed-set row, which has no unknown score
 
 
 SCORES: dict[str, UnknownScore] = {}

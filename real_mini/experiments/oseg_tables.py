@@ -14,11 +14,12 @@ _METRIC_HEAD = "AUPR | AUROC | mIoU_old | val AUPR | val AUROC | val mIoU_old |"
 _METRIC_RULE = "---|---|---|---|---|---|"
 
 
-def _metric_cells(r: dict) -> str:
-    """Test AUPR / AUROC / mIoU_old, then val's (– for a run evaluated before val rows)."""
+def _metric_cells(r: dict, has_score: bool = True) -> str:
+    """Test AUPR / AUROC / mIoU_old, then val's (– for a run evaluated before val rows, and
+    for the AUPR / AUROC of a model without an unknown score)."""
+    keys = ("aupr", "auroc", "miou_old") if has_score else (None, None, "miou_old")
     v = r.get("val", {})
-    cells = [r[k] for k in ("aupr", "auroc", "miou_old")]
-    cells += [v.get(k) for k in ("aupr", "auroc", "miou_old")]
+    cells = [r.get(k) for k in keys] + [v.get(k) for k in keys]
     return " | ".join("–" if c is None else f"{c:.1f}" for c in cells) + " |"
 
 
@@ -52,7 +53,7 @@ def ablation_markdown(result: dict, scene: str | None = None) -> str:
     for i, (name, a, b) in enumerate((("closed", "✗", "✗"), ("lcal_only", "✓", "✗"),
                                       ("real", "✓", "✓")), 1):
         r = rows["closed"] if name == "closed" else variants[name]
-        lines.append(f"| {i} | {a} | {b} | {_metric_cells(r)}")
+        lines.append(f"| {i} | {a} | {b} | {_metric_cells(r, has_score=name != 'closed')}")
     lines += ["", f"### Synthesis: plain rescale (paper) vs ground-aware, {scene}", "",
               "| Synthesis | " + _METRIC_HEAD, "|---|" + _METRIC_RULE]
     for name, label in (("plain", "plain (paper)"), ("ground", "ground-aware")):
@@ -70,7 +71,7 @@ def oseg_markdown(result: dict, split_name: str | None = None, scene: str | None
              table1_markdown({world: rows}, split_name).rstrip(), "",
              "AUPR = trapezoid area under the PR curve (the authors' evaluation); AUPR (AP) = "
              "average precision. FPR95 = false-positive rate at 95 % TPR. The closed-set row "
-             "has no unknown score (0, as in the paper).", ""]
+             "has no unknown score, so no AUPR, AUROC or FPR95 (the paper prints 0 there).", ""]
     if result.get("table1_intervals"):
         lines += intervals_markdown(result, split_name)
     if result.get("variant_seeds", {}).get("real"):
