@@ -380,6 +380,21 @@ def test_figure_palette_keeps_pink_for_unknown_and_every_class_apart(world):
     assert (pal[car] == own[car]).all()
 
 
+def test_prediction_colours_dim_the_old_classes_only():
+    """An IL figure is about the novel classes: they keep their full colour, as the unknown
+    pink does, so the KITTI world's other-vehicle is not truck's lavender."""
+    from real_mini.data.taxonomy import IGNORE, UNKNOWN, UNKNOWN_RGB, get_split
+    from real_mini.rendering.views import figure_palette, prediction_colors
+
+    split = get_split("kitti")
+    truck, other = split.model_classes.index("truck"), split.model_classes.index("other-vehicle")
+    pal = figure_palette(split)
+    rgb = prediction_colors(np.array([UNKNOWN, truck, other, IGNORE]), split).astype(np.int64)
+    assert tuple(rgb[0]) == UNKNOWN_RGB and (rgb[2] == pal[other]).all()
+    assert not (rgb[1] == pal[truck]).all()  # the old class is blended toward grey
+    assert np.linalg.norm(rgb[1] - rgb[2]) >= 100  # dimmed, both were within 60
+    assert (prediction_colors(np.array([truck]), split, dim=0.0)[0] == pal[truck]).all()
+
 def test_an_interrupted_request_never_leaves_a_stale_frame(o3d_ready: None, monkeypatch) -> None:
     """Ctrl-C / a notebook interrupt between sending points and reading the image: the reply
     of that request must not become the answer to the next one."""

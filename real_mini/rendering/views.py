@@ -90,9 +90,18 @@ def figure_palette(split: Split) -> np.ndarray:
 
 def prediction_colors(labels: np.ndarray, split: Split, dim: float = 0.5) -> np.ndarray:
     """Colours of model-id labels for figures: :func:`figure_palette` per class, IGNORE
-    grey, UNKNOWN pink; known classes blended toward light grey by ``dim``."""
+    grey, UNKNOWN pink; the old classes blended toward light grey by ``dim``.
+
+    The novel classes keep their full colour, as the unknown pink does: an IL figure is
+    about them (Fig. 7-8), and dimmed, the KITTI world's other-vehicle blue was the same
+    lavender as truck, the class M_c takes it for.
+    """
+    labels = np.asarray(labels)
     rgb = label_colors(np.where(labels == IGNORE, -1, labels), figure_palette(split), IGNORE_RGB)
-    return highlight(rgb, labels == UNKNOWN, UNKNOWN_RGB, dim=dim)
+    out = highlight(rgb, labels == UNKNOWN, UNKNOWN_RGB, dim=dim)
+    novel = labels > split.num_old  # model ids: 0 unknown, 1..C old, then the novel classes
+    out[novel] = rgb[novel]
+    return out
 
 
 def focus_camera(xyz: np.ndarray, mask: np.ndarray, distance: float = 24.0,
