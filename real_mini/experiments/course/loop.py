@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from real_mini.data.dataset import model_labels
+from real_mini.data.dataset import model_labels, novel_objects
 from real_mini.data.scan import Scan
 from real_mini.data.taxonomy import IGNORE, UNKNOWN, Split
 from real_mini.evaluation.evaluate import predict_scan
@@ -16,6 +16,7 @@ from real_mini.rendering.plots import discoveries_birdseye
 from real_mini.rendering.renderer import render_points
 from real_mini.rendering.views import (
     focus_camera,
+    object_callouts,
     prediction_colors,
     prediction_legend,
 )
@@ -116,7 +117,11 @@ def loop_strip(scan: Scan, split: Split, m_c: RealNet, m_o: RealNet, steps: list
     images = [render_points(scan.xyz, prediction_colors(lab, split), cam, point_size=3.0,
                             **RENDER_SIZE) for lab in labels]
     legend = prediction_legend(labels, split)
-    return panels(images, titles, legend=legend, ncols=min(4, len(images)), panel_width=5.0)
+    # a box around every novel object in view: a cone or a barrier is a few pixels wide
+    callouts = object_callouts(scan.xyz, novel_objects(scan, split), cam, RENDER_SIZE["width"],
+                               RENDER_SIZE["height"])
+    return panels(images, titles, legend=legend, ncols=min(4, len(images)), panel_width=5.0,
+                  callouts=callouts)
 
 
 def loop_plot(closed_row: dict, runs: dict[str, list[dict]], split: Split) -> Figure:
