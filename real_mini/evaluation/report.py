@@ -126,11 +126,8 @@ def il_rows_markdown(rows: dict[str, dict]) -> str:
         lines.append(f"| {path} | {kind} | {row['step']} | " + " | ".join(
             cell(row[s], k) for s in ("val", "test") for k in ("miou", "miou_novel", "miou_old"))
             + " | " + (format_share(share) if share else "–") + " |")
-    if all("scored_at" in row for row in rows.values()):
-        scored = ("Every checkpoint is scored over all the classes, the novel ones included, as "
-                  "Tab. 3 / 4 / 5 are: a novel class a model does not know yet counts at IoU 0.")
-    else:  # written before ``scored_at``: each checkpoint at its own step
-        scored = "Each checkpoint is scored over the classes it knows (M_c: the old ones)."
+    scored = ("Every checkpoint is scored over all the classes, the novel ones included, as "
+              "Tab. 3 / 4 / 5 are: a novel class a model does not know yet counts at IoU 0.")
     return "\n".join(lines + ["", scored + " Test cells in brackets: the 95 % interval over "
                               "1,000 resamples of the test scans (scan bootstrap); the share's "
                               "interval is paired (the ratio on each resample)."]) + "\n"

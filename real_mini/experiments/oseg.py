@@ -130,17 +130,16 @@ PROTOCOLS = {
     # scans and steps for M_c", "IL schedule", "Lovász in the fine-tuning stages"); the
     # train scans do not depend on the val / test counts, so the trained models do not either
     "full": Protocol({"train": 480, "val": 40, "test": 48}, 16, 4, 16, sweeps=SWEEPS,
-                     recipe_seeds=(1, 2), il_epochs=2, lovasz=1.0,
+                     # REAL's IL steps train their RCs at 30x the rate, as the quick protocol's,
+                     # in two epochs (docs/decisions.md, "full protocol, IL RC rate")
+                     recipe_seeds=(1, 2), il_epochs=2, il_rc_lr_scale=30.0, lovasz=1.0,
                      recipe={"kitti": {"lambda_syn": 3.0, "lambda_cal": 0.01,
                                        "synthesis": "ground"},
                              "nuscenes": {"synthesis": "ground", "p_syn": 0.8}},
                      # one seed on the nuScenes world: it has no sweep whose noise the seeds
                      # would measure, its REAL margin (AUPR 17.5 against 4.4) is far above a
-                     # seed's, and the full protocol is already over its time budget; REAL's
-                     # IL steps there train their RCs at 30x the rate, for the four novel
-                     # classes in two epochs (docs/decisions.md, "full protocol, nuScenes-world
-                     # IL RC rate")
-                     per_world={"nuscenes": {"recipe_seeds": (), "il_rc_lr_scale": 30.0}}),
+                     # seed's, and the full protocol is already over its time budget
+                     per_world={"nuscenes": {"recipe_seeds": ()}}),
 }
 
 
