@@ -488,7 +488,6 @@ def test_importing_the_package_in_a_jupyter_kernel_prints_no_open3d_banner():
     assert "WebVisualizer" in bare.stdout
 
 
-
 def test_progress_bars_honour_tqdm_disable_even_when_asked_to_show(monkeypatch):
     """tqdm's notebook bar ignores TQDM_DISABLE (it passes disable=False itself); the package's
     bar reads it, so the course site (which sets it) shows no bar frozen at its first frame."""

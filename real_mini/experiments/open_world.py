@@ -95,7 +95,8 @@ def open_world_rounds(world: str, data: str | Path, open_real: str, out: str | P
     discovery = {"rule": f"{100 * proto.discovery_tpr:.0f} % val TPR" if recall else "best val F1",
                  "min_points": proto.discovery_min_points}
     for k in range(1, (rounds or len(split.novel)) + 1):
-        stats, label_file, name = {"step": k}, None, f"loop-all-{k}"
+        name = f"loop-all-{k}" if all_labels else f"loop-{k}"
+        stats, label_file = {"step": k}, None
         if not all_labels:  # each round flags with its own model's λ_th, picked on val
             threshold = pick_model_threshold(load_checkpoint(init)[0], val, split, device,
                                              **recall)
@@ -103,7 +104,7 @@ def open_world_rounds(world: str, data: str | Path, open_real: str, out: str | P
                                             min_points=proto.discovery_min_points, device=device)
             stats["threshold"] = threshold
             stats["discovery"] = dict(discovery)
-            label_file, name = str(save_labels(runs / f"loop-{k}-labels.npz", labels)), f"loop-{k}"
+            label_file = str(save_labels(runs / f"{name}-labels.npz", labels))
         cfg = TrainConfig(stage="incremental", data=str(root), out=str(runs / name),
                           world=world, init=init, epochs=proto.sequential_epochs,
                           rc_lr_scale=proto.il_rc_lr_scale, batch_size=proto.batch_size,
