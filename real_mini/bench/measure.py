@@ -79,10 +79,29 @@ def rss_gb() -> float:
     return psutil.Process().memory_info().rss / 2**30
 
 
+#: instruction-set flags that change how fast (and with which kernels) torch runs on a CPU
+CPU_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")
+
+
+def cpu(cpuinfo: str | os.PathLike = "/proc/cpuinfo") -> dict:
+    """The CPU's model name and which of :data:`CPU_FLAGS` it has: two machines of "2 CPUs"
+    differed 1.85x in speed and in the last bits of a trained model (docs/results.md,
+    session 35)."""
+    try:
+        text = open(cpuinfo).read()
+    except OSError:
+        return {"model": platform.processor() or "unknown", "flags": []}
+    fields = dict(line.split(":", 1) for line in text.splitlines()[:64] if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    flags = set(fields.get("flags", "").split())
+    return {"model": fields.get("model name", platform.processor() or "unknown"),
+            "flags": [f for f in CPU_FLAGS if f in flags]}
+
+
 def machine() -> dict:
     import torch
 
-    return {"cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+    return {"cpus": os.cpu_count(), "cpu": cpu(), "torch_threads": torch.get_num_threads(),
             "load_average_1min": round(os.getloadavg()[0], 2), "python": platform.python_version(),
             "torch": torch.__version__, "platform": platform.platform(),
             "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "(unset)"),

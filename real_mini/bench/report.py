@@ -41,7 +41,7 @@ from real_mini.bench.cases import (
     plot_scaling,
 )
 from real_mini.bench.learning import DESCRIPTIONS, bench_learning, plot_learning
-from real_mini.bench.measure import BUDGETS, CASES, machine
+from real_mini.bench.measure import BUDGETS, CASES, CPU_FLAGS, machine
 from real_mini.data.formats import write_bytes_atomic, write_json_atomic
 
 
@@ -146,7 +146,11 @@ def markdown(r: dict) -> str:
         tables.append("\n".join(rows))
     if "learning" in r:
         tables.append(learning_markdown(r["learning"]))
-    head = (f"Measured {r['started']} on {m['cpus']} CPUs ({m['platform']}), torch "
+    where = m["platform"]
+    if "cpu" in m:  # recorded since session 35
+        flags = ", ".join(m["cpu"]["flags"]) or "none of " + ", ".join(CPU_FLAGS)
+        where = f"{m['cpu']['model']}; {flags}; {where}"
+    head = (f"Measured {r['started']} on {m['cpus']} CPUs ({where}), torch "
             f"{m['torch']} with {m['torch_threads']} threads, OMP_WAIT_POLICY "
             f"{m['OMP_WAIT_POLICY']}; load average (1 min) "
             f"{m['load_average_1min']} at the start and {r['load_average_end']} at the end"
