@@ -87,7 +87,7 @@ class Protocol:
     seed: int = 0
     # reproduce's tasks side by side (``--jobs``), and the torch threads of each: fixed, so
     # the numbers are the same at any --jobs; None: the machine's cores shared out among the
-    # jobs (the full protocol's committed models trained at 2 threads, one after the other)
+    # jobs (the numbers then depend on --jobs)
     jobs: int = 1
     threads: int | None = None
     # Protocol fields of one world where they differ from the rest (the quick protocol's
@@ -136,9 +136,13 @@ PROTOCOLS = {
                      recipe={"kitti": {"lambda_syn": 3.0, "lambda_cal": 0.01,
                                        "synthesis": "ground"},
                              "nuscenes": {"synthesis": "ground", "p_syn": 0.8}},
+                     # two tasks side by side at one thread each, as the quick protocol: 1.6x
+                     # the scans per second of one task at two threads (docs/decisions.md,
+                     # "full protocol, jobs")
+                     jobs=2, threads=1,
                      # one seed on the nuScenes world: it has no sweep whose noise the seeds
-                     # would measure, its REAL margin (AUPR 17.5 against 4.4) is far above a
-                     # seed's, and the full protocol is already over its time budget
+                     # would measure, and its REAL margin (AUPR 17.5 against 4.4) is far
+                     # above a seed's
                      per_world={"nuscenes": {"recipe_seeds": ()}}),
 }
 
