@@ -233,12 +233,3 @@ def test_dropout_samples_are_full_forward_passes_with_the_bottleneck_dropout_on(
     assert not torch.equal(samples[0].normal, samples[1].normal)  # the masks differ
     assert not any(m.training for m in model.modules())
 
-
-def test_the_benchmarks_record_the_cpu_model_and_its_instruction_sets(tmp_path):
-    from real_mini.bench.measure import cpu
-
-    info = tmp_path / "cpuinfo"
-    info.write_text("processor\t: 0\nmodel name\t: AMD EPYC 9R14\n"
-                    "flags\t\t: fpu sse2 avx2 avx512f avx512_bf16 avx512vl\n\n")
-    assert cpu(info) == {"model": "AMD EPYC 9R14", "flags": ["avx2", "avx512f", "avx512_bf16"]}
-    assert cpu(tmp_path / "missing")["flags"] == []

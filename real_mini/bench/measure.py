@@ -8,6 +8,7 @@ import resource
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -88,11 +89,11 @@ def cpu(cpuinfo: str | os.PathLike = "/proc/cpuinfo") -> dict:
     differed 1.85x in speed and in the last bits of a trained model (docs/results.md,
     session 35)."""
     try:
-        text = open(cpuinfo).read()
+        first = Path(cpuinfo).read_text().split("\n\n")[0]  # the first processor's block
     except OSError:
         return {"model": platform.processor() or "unknown", "flags": []}
-    fields = dict(line.split(":", 1) for line in text.splitlines()[:64] if ":" in line)
-    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    fields = {k.strip(): v.strip() for k, v in
+              (line.split(":", 1) for line in first.splitlines() if ":" in line)}
     flags = set(fields.get("flags", "").split())
     return {"model": fields.get("model name", platform.processor() or "unknown"),
             "flags": [f for f in CPU_FLAGS if f in flags]}
