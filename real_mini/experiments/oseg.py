@@ -131,7 +131,8 @@ PROTOCOLS = {
     # train scans do not depend on the val / test counts, so the trained models do not either
     "full": Protocol({"train": 480, "val": 40, "test": 48}, 16, 4, 16, sweeps=SWEEPS,
                      # REAL's IL steps train their RCs at 30x the rate, as the quick protocol's,
-                     # in two epochs (docs/decisions.md, "full protocol, IL RC rate")
+                     # in two epochs, four on the nuScenes world (docs/decisions.md, "full protocol,
+                     # IL RC rate")
                      recipe_seeds=(1, 2), il_epochs=2, il_rc_lr_scale=30.0, lovasz=1.0,
                      recipe={"kitti": {"lambda_syn": 3.0, "lambda_cal": 0.01,
                                        "synthesis": "ground"},
@@ -143,7 +144,9 @@ PROTOCOLS = {
                      # one seed on the nuScenes world: it has no sweep whose noise the seeds
                      # would measure, and its REAL margin (AUPR 17.5 against 4.4) is far
                      # above a seed's
-                     per_world={"nuscenes": {"recipe_seeds": ()}}),
+                     # and four IL epochs there: at two, REAL's val mIoU_novel was 78 % of the
+                     # upper bound's, at four 86 % (docs/decisions.md, "full protocol, IL RC rate")
+                     per_world={"nuscenes": {"recipe_seeds": (), "il_epochs": 4}}),
 }
 
 
