@@ -1,5 +1,6 @@
 """A tiny end-to-end run of both OSeg stages and the evaluation, through the CLI."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -552,7 +553,10 @@ def test_a_protocol_trains_each_world_with_its_own_epochs(tiny_world, tmp_path, 
     with pytest.raises(Stop):
         oseg.run_oseg("kitti", tmp_path, mode="probe", data=str(tiny_world), log=lambda *a: 0)
     assert {c.stage: c.epochs for c in seen} == {"closed": 2, "upper": 1, "open": 3}
-    assert proto.closed_epochs == 1 and proto.for_world("kitti").per_world == proto.per_world
+    assert proto.closed_epochs == 1 and proto.for_world("kitti").closed_epochs == 2
+    # a field replaced after for_world is not overridden again by the stage's own for_world
+    mine = dataclasses.replace(proto.for_world("kitti"), closed_epochs=7)
+    assert mine.for_world("kitti").closed_epochs == 7 and mine.for_world("kitti").per_world == {}
     quick = oseg.PROTOCOLS["quick"]
     assert quick.for_world("kitti").closed_epochs == quick.closed_epochs
     assert quick.for_world("nuscenes").closed_epochs > quick.closed_epochs

@@ -101,8 +101,10 @@ class Protocol:
         return self.il_sequential_epochs or self.il_epochs
 
     def for_world(self, world: str) -> Protocol:
-        """This protocol with ``world``'s own fields of :attr:`per_world` applied."""
-        return dataclasses.replace(self, **self.per_world.get(world, {}))
+        """This protocol with ``world``'s own fields of :attr:`per_world` applied, and no
+        :attr:`per_world` left: a field replaced on the result holds in every stage, which
+        calls :meth:`for_world` again."""
+        return dataclasses.replace(self, **self.per_world.get(world, {}), per_world={})
 
 
 SWEEPS = {"lambda_syn": [0.25, 1.0, 4.0], "lambda_cal": [0.01, 0.1, 0.5],
