@@ -147,8 +147,12 @@ PROTOCOLS = {
                      # would measure, and its REAL margin (AUPR 17.5 against 4.4) is far
                      # above a seed's
                      # and four IL epochs there: at two, REAL's val mIoU_novel was 78 % of the
-                     # upper bound's, at four 86 % (docs/decisions.md, "full protocol, IL RC rate")
-                     per_world={"nuscenes": {"recipe_seeds": (), "il_epochs": 4}}),
+                     # upper bound's, at four 86 % (docs/decisions.md, "full protocol, IL RC rate");
+                     # the KITTI world's M_c and upper bound train 24 epochs: val mIoU_old 74.6
+                     # against 71.5 at 16, with REAL's detection kept (32 epochs lost 2 points of
+                     # AUROC; docs/decisions.md, "full protocol, KITTI-world M_c epochs")
+                     per_world={"kitti": {"closed_epochs": 24, "upper_epochs": 24},
+                                "nuscenes": {"recipe_seeds": (), "il_epochs": 4}}),
 }
 
 
