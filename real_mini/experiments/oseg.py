@@ -129,9 +129,10 @@ PROTOCOLS = {
                                  "nuscenes": {"closed_epochs": 30, "upper_epochs": 30,
                                               "open_epochs": 10, "il_sequential_epochs": 6}}),
     # why these epochs, split sizes and Lovász everywhere: docs/decisions.md ("more train
-    # scans and steps for M_c", "IL schedule", "Lovász in the fine-tuning stages"); the
-    # train scans do not depend on the val / test counts, so the trained models do not either
-    "full": Protocol({"train": 480, "val": 40, "test": 48}, 16, 4, 16, sweeps=SWEEPS,
+    # scans and steps for M_c", "full protocol, M_c epochs", "IL schedule", "Lovász in the
+    # fine-tuning stages"); the train scans do not depend on the val / test counts, so the
+    # trained models do not either
+    "full": Protocol({"train": 480, "val": 40, "test": 48}, 24, 4, 24, sweeps=SWEEPS,
                      # REAL's IL steps train their RCs at 30x the rate, as the quick protocol's,
                      # in two epochs, four on the nuScenes world (docs/decisions.md, "full protocol,
                      # IL RC rate")
@@ -147,12 +148,8 @@ PROTOCOLS = {
                      # would measure, and its REAL margin (AUPR 17.5 against 4.4) is far
                      # above a seed's
                      # and four IL epochs there: at two, REAL's val mIoU_novel was 78 % of the
-                     # upper bound's, at four 86 % (docs/decisions.md, "full protocol, IL RC rate");
-                     # the KITTI world's M_c and upper bound train 24 epochs: val mIoU_old 74.6
-                     # against 71.5 at 16, with REAL's detection kept (32 epochs lost 2 points of
-                     # AUROC; docs/decisions.md, "full protocol, KITTI-world M_c epochs")
-                     per_world={"kitti": {"closed_epochs": 24, "upper_epochs": 24},
-                                "nuscenes": {"recipe_seeds": (), "il_epochs": 4}}),
+                     # upper bound's, at four 86 % (docs/decisions.md, "full protocol, IL RC rate")
+                     per_world={"nuscenes": {"recipe_seeds": (), "il_epochs": 4}}),
 }
 
 
